@@ -1,0 +1,255 @@
+"""The one configuration of siftrtl.
+
+A single frozen :class:`SiftConfig` drives the golden model, the RTL, the simulators and the synthesis
+flow. Every derived constant (integer Gaussian kernels and their normalisation, the CORDIC arctangent
+table, octave sizes, fixed-point thresholds) is computed here, once, and everything else reads it from
+here.
+
+Paper references are to Bonato, Marques, Constantinides, IEEE TCSVT 18(12), 2008.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+
+__all__ = ["ConfigError", "SiftConfig", "integer_gaussian_kernel", "DEFAULT"]
+
+
+class ConfigError(ValueError):
+    """An impossible or inconsistent configuration value (the message says which and why)."""
+
+
+#: How far (relative sigma error + L1 shape error) the best 7-tap integer kernel may be from the
+#: sampled Gaussian before we say the tap count "cannot hold" that sigma.
+KERNEL_MAX_ERROR = 0.10
+
+
+def integer_gaussian_kernel(sigma: float, taps: int = 7, coef_max: int = 255):
+    """Best symmetric integer kernel for ``sigma`` whose end taps are 0 or 1 (IV-C1, Fig. 4).
+
+    The paper scales the sampled Gaussian by a constant so that the end taps become 1 (or 0) and need
+    no multiplier. We search that constant: every scale ``c`` such that ``round(c*g)`` has end taps
+    <= 1 and a centre <= ``coef_max`` is a hardware-legal kernel; we keep the one that minimises the
+    relative error of its standard deviation plus the L1 distance of its normalised shape to the
+    normalised sampled Gaussian.
+
+    Returns ``(kernel, sigma_effective, error)``; ``kernel`` is a tuple of ints.
+    """
+    r = taps // 2
+    k = np.arange(-r, r + 1)
+    g = np.exp(-(k.astype(float) ** 2) / (2.0 * sigma * sigma))
+    gn = g / g.sum()
+    scales = np.linspace(1.0, float(coef_max), 40000)
+    cand = np.round(scales[:, None] * g[None, :]).astype(np.int64)
+    ok = (cand[:, 0] <= 1) & (cand[:, r] <= coef_max) & (cand[:, r] >= 1)
+    cand = cand[ok]
+    n = cand.sum(axis=1)
+    var = (cand * k[None, :] ** 2).sum(axis=1) / n
+    err = np.abs(np.sqrt(var) - sigma) / sigma + np.abs(cand / n[:, None] - gn[None, :]).sum(axis=1)
+    i = int(np.argmin(err))
+    return tuple(int(v) for v in cand[i]), float(math.sqrt(var[i])), float(err[i])
+
+
+@dataclass(frozen=True)
+class SiftConfig:
+    """Every parameter of the pipeline; validated on construction (raises :class:`ConfigError`)."""
+
+    # --- image and scale space (IV-A, IV-B1) ---
+    width: int = 320
+    height: int = 240
+    octaves: int = 3
+    scales: int = 6                 #: Gaussian images per octave (s + 3 with s = 3 intervals)
+    sigma0: float = 0.8             #: total blur of G0 in octave pixels (see README: 7-tap limit)
+    sigma_in: float = 0.5           #: blur assumed already present in the camera image
+    kernel_taps: int = 7
+    coef_max: int = 255             #: largest kernel coefficient (8-bit multiplier operand)
+    norm_bits: int = 16             #: width of the 1/N multiplier constant (multiply-and-shift)
+    seed_scale: int = 2             #: G index (of octave n) decimated by 2 to feed octave n+1
+    orimag_scale: int = 2           #: G index per octave sent to OriMag (configuration 12)
+    # --- DoG (IV-C1, Fig. 5) ---
+    dog_bits: int = 5               #: 5 = the paper's unsigned 5-bit; with dog_signed, 9 is lossless
+    dog_signed: bool = False
+    # --- OriMag (IV-C2) ---
+    cordic_iterations: int = 5
+    cordic_int_bits: int = 11
+    cordic_frac_bits: int = 8
+    mag_bits: int = 10
+    ori_bins: int = 36
+    ori_frac_bits: int = 8          #: fraction bits of the angle accumulator, in bins
+    # --- Kp (III-B, IV-C3) ---
+    kp_int_bits: int = 20
+    kp_frac_bits: int = 8
+    kp_border: int = 5              #: DoG pixels closer than this to an edge are "border" (no test)
+    extremum_threshold: int = 1     #: |D| must reach this before the 26-neighbour test
+    contrast_threshold: float = 3.0  #: |xi| of eq. 5, in DoG units (LSBs of the 8-bit Gaussian)
+    edge_r: int = 10                #: eq. 6 threshold is (r+1)^2 / r
+    max_moves: int = 3              #: "more than three consecutive corrections" rejects
+    window_rows: int = 1            #: refinement may move at most this many rows from the candidate
+    refine: bool = True             #: location refinement (eq. 4) on/off (Fig. 2)
+    stability: bool = True          #: contrast + edge checks (eq. 5-7) on/off (Fig. 2)
+    # --- FIFOs and clocks (IV-C3, DESIGN.md "Clocks") ---
+    fifo_depths: tuple = (127, 256, 512)
+    fps: float = 30.0
+    pixel_hz: float | None = None   #: None = width * height * fps
+    kp_hz: float = 50e6
+    orimag_hz: float = 100e6
+
+    def __post_init__(self):
+        def need(cond, msg):
+            if not cond:
+                raise ConfigError(msg)
+
+        for name in ("width", "height", "octaves", "scales", "kernel_taps", "dog_bits",
+                     "cordic_iterations", "mag_bits", "ori_bins"):
+            v = getattr(self, name)
+            need(isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= 1,
+                 f"{name} must be a positive integer, got {v!r}")
+        need(self.kernel_taps == 7, f"kernel_taps must be 7 (the paper's 7x7 filter), got {self.kernel_taps}")
+        need(self.scales >= 4, f"scales must be >= 4 (three DoG images per extremum test), got {self.scales}")
+        need(self.sigma_in >= 0 and self.sigma0 > self.sigma_in,
+             f"sigma0 ({self.sigma0}) must exceed sigma_in ({self.sigma_in}) >= 0")
+        need(0 <= self.seed_scale < self.intervals,
+             f"seed_scale must be in 0..{self.intervals - 1} (its blur halved must stay below sigma0), "
+             f"got {self.seed_scale}")
+        need(0 <= self.orimag_scale < self.scales, f"orimag_scale must be in 0..{self.scales - 1}")
+        if self.dog_signed:
+            need(2 <= self.dog_bits <= 9, f"signed dog_bits must be 2..9, got {self.dog_bits}")
+        else:
+            need(1 <= self.dog_bits <= 8, f"unsigned dog_bits must be 1..8, got {self.dog_bits}")
+        need(len(self.fifo_depths) == self.octaves,
+             f"fifo_depths needs one depth per octave ({self.octaves}), got {list(self.fifo_depths)}")
+        for d in self.fifo_depths:
+            need(isinstance(d, (int, np.integer)) and d >= 1, f"FIFO depth must be >= 1, got {d!r}")
+        w, h = self.octave_size(self.octaves - 1)
+        need(min(w, h) >= self.kernel_taps,
+             f"octave {self.octaves - 1} would be {w}x{h}, smaller than the {self.kernel_taps}-tap kernel: "
+             f"use fewer octaves or a larger image")
+        need(min(w, h) > 2 * self.kp_border + 2,
+             f"octave {self.octaves - 1} ({w}x{h}) has no pixel outside the Kp border of {self.kp_border}")
+        need(self.kp_border >= 1, "kp_border must be >= 1")
+        need(self.max_moves >= 0 and self.window_rows >= 0, "max_moves and window_rows must be >= 0")
+        need(self.edge_r >= 1, f"edge_r must be >= 1, got {self.edge_r}")
+        need(self.contrast_threshold >= 0, "contrast_threshold must be >= 0")
+        for name in ("fps", "kp_hz", "orimag_hz"):
+            need(getattr(self, name) > 0, f"{name} must be > 0")
+        need(self.pixel_hz is None or self.pixel_hz > 0, "pixel_hz must be > 0")
+        # Kernels last: the message names the sigma a 7-tap kernel cannot hold.
+        for o in range(self.octaves):
+            for s, sig in enumerate(self.increments[o]):
+                _, _, err = integer_gaussian_kernel(sig, self.kernel_taps, self.coef_max)
+                need(err <= KERNEL_MAX_ERROR,
+                     f"octave {o} scale {s} needs a Gaussian of sigma {sig:.3f}, which a {self.kernel_taps}-tap "
+                     f"integer kernel cannot hold (error {err:.2f} > {KERNEL_MAX_ERROR}); lower sigma0")
+
+    def replace(self, **kw) -> "SiftConfig":
+        return dataclasses.replace(self, **kw)
+
+    # --- derived geometry ---
+    @property
+    def intervals(self) -> int:
+        return self.scales - 3
+
+    @property
+    def dog_count(self) -> int:
+        return self.scales - 1
+
+    def octave_size(self, o: int) -> tuple[int, int]:
+        w, h = self.width, self.height
+        for _ in range(o):
+            w, h = (w + 1) // 2, (h + 1) // 2
+        return w, h
+
+    @property
+    def radius(self) -> int:
+        return self.kernel_taps // 2
+
+    # --- derived scale space ---
+    @cached_property
+    def sigmas(self) -> tuple:
+        """Target total blur of each G_s in its octave's pixels."""
+        return tuple(self.sigma0 * 2.0 ** (s / self.intervals) for s in range(self.scales))
+
+    @cached_property
+    def increments(self) -> tuple:
+        """Sigma of each cascaded kernel K_s, per octave (eq. 1-2)."""
+        out = []
+        for o in range(self.octaves):
+            before = self.sigma_in if o == 0 else self.sigmas[self.seed_scale] / 2.0
+            inc = [math.sqrt(self.sigmas[0] ** 2 - before ** 2)]
+            inc += [math.sqrt(self.sigmas[s] ** 2 - self.sigmas[s - 1] ** 2) for s in range(1, self.scales)]
+            out.append(tuple(inc))
+        return tuple(out)
+
+    @cached_property
+    def kernels(self) -> tuple:
+        """Integer kernels ``kernels[o][s]`` (7 ints, end taps 0 or 1)."""
+        return tuple(tuple(integer_gaussian_kernel(sig, self.kernel_taps, self.coef_max)[0] for sig in inc)
+                     for inc in self.increments)
+
+    @cached_property
+    def kernel_sigmas(self) -> tuple:
+        """Standard deviation each integer kernel really has."""
+        return tuple(tuple(integer_gaussian_kernel(sig, self.kernel_taps, self.coef_max)[1] for sig in inc)
+                     for inc in self.increments)
+
+    def norm(self, kernel) -> tuple[int, int]:
+        """``(mult, shift)`` so that ``(acc*mult + 2**(shift-1)) >> shift`` ~ ``round(acc / N)``."""
+        n = sum(kernel)
+        shift = self.norm_bits - 1 + n.bit_length()
+        return int(round((1 << shift) / n)), shift
+
+    # --- derived OriMag constants ---
+    @cached_property
+    def cordic_atan(self) -> tuple:
+        """atan(2^-i) in units of 2^-ori_frac_bits orientation bins."""
+        unit = (2 * math.pi / self.ori_bins) / (1 << self.ori_frac_bits)
+        return tuple(int(round(math.atan(2.0 ** -i) / unit)) for i in range(self.cordic_iterations))
+
+    @property
+    def cordic_half_turn(self) -> int:
+        return (self.ori_bins // 2) << self.ori_frac_bits
+
+    @property
+    def cordic_gain(self) -> float:
+        return math.prod(math.sqrt(1 + 2.0 ** (-2 * i)) for i in range(self.cordic_iterations))
+
+    @property
+    def dog_max(self) -> int:
+        return (1 << (self.dog_bits - 1)) - 1 if self.dog_signed else (1 << self.dog_bits) - 1
+
+    @property
+    def dog_min(self) -> int:
+        return -(1 << (self.dog_bits - 1)) if self.dog_signed else 0
+
+    # --- derived Kp constants ---
+    @property
+    def contrast_threshold_fx(self) -> int:
+        return int(round(self.contrast_threshold * (1 << self.kp_frac_bits)))
+
+    # --- clocks ---
+    @property
+    def pixel_clock_hz(self) -> float:
+        return self.pixel_hz if self.pixel_hz is not None else self.width * self.height * self.fps
+
+    @property
+    def clocks(self) -> dict:
+        return {"pixel": self.pixel_clock_hz, "kp": self.kp_hz, "orimag": self.orimag_hz}
+
+    def summary(self) -> dict:
+        """JSON-friendly view, derived constants included."""
+        d = dataclasses.asdict(self)
+        d["fifo_depths"] = list(self.fifo_depths)
+        d["kernels"] = [[list(k) for k in ko] for ko in self.kernels]
+        d["kernel_sigmas"] = [[round(v, 4) for v in ko] for ko in self.kernel_sigmas]
+        d["increments"] = [[round(v, 4) for v in ko] for ko in self.increments]
+        d["cordic_atan"] = list(self.cordic_atan)
+        d["clocks"] = self.clocks
+        return d
+
+
+DEFAULT = SiftConfig()

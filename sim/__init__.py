@@ -1,0 +1,1 @@
+"""Simulation drivers, backends, reports and the ``siftrtl`` command line."""
