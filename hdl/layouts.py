@@ -9,7 +9,7 @@ the middle of a frame, a block waits for the next ``first``).
 from amaranth.hdl import unsigned
 from amaranth.lib import data, stream
 
-__all__ = ["pixel_layout", "pixel_stream"]
+__all__ = ["pixel_layout", "pixel_stream", "dog_shape", "dog_layout", "orimag_layout"]
 
 
 def pixel_layout(shape=unsigned(8)) -> data.StructLayout:
@@ -20,3 +20,20 @@ def pixel_layout(shape=unsigned(8)) -> data.StructLayout:
 def pixel_stream(shape=unsigned(8)) -> stream.Signature:
     """A ready/valid image stream (``stream.Signature``) of ``pixel_layout(shape)`` payloads."""
     return stream.Signature(pixel_layout(shape))
+
+
+def dog_shape(cfg):
+    """Shape of one DoG value: ``unsigned(dog_bits)`` or ``signed(dog_bits)``."""
+    from amaranth.hdl import signed
+    return signed(cfg.dog_bits) if cfg.dog_signed else unsigned(cfg.dog_bits)
+
+
+def dog_layout(cfg) -> data.StructLayout:
+    """One DoG->Kp word: the ``dog_count`` (5) DoG values of one octave at one (x, y), plus markers."""
+    return pixel_layout(data.ArrayLayout(dog_shape(cfg), cfg.dog_count))
+
+
+def orimag_layout(cfg) -> data.StructLayout:
+    """One OriMag word (the paper's FIFOs A/B/C): magnitude and orientation bin of one pixel."""
+    return pixel_layout(data.StructLayout({"mag": unsigned(cfg.mag_bits),
+                                           "ori": unsigned((cfg.ori_bins - 1).bit_length())}))
