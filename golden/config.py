@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
@@ -129,8 +129,6 @@ class SiftConfig:
         need(min(w, h) >= self.kernel_taps,
              f"octave {self.octaves - 1} would be {w}x{h}, smaller than the {self.kernel_taps}-tap kernel: "
              f"use fewer octaves or a larger image")
-        need(min(w, h) > 2 * self.kp_border + 2,
-             f"octave {self.octaves - 1} ({w}x{h}) has no pixel outside the Kp border of {self.kp_border}")
         need(self.kp_border >= 1, "kp_border must be >= 1")
         need(self.max_moves >= 0 and self.window_rows >= 0, "max_moves and window_rows must be >= 0")
         need(self.edge_r >= 1, f"edge_r must be >= 1, got {self.edge_r}")

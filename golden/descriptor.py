@@ -1,0 +1,215 @@
+"""Software stage: dominant orientation and 128-byte descriptor (III-C, IV-C4; the paper's NIOS II).
+
+The inputs are exactly what the hardware hands to the processor: per octave the 10-bit magnitude
+and the 36-bin orientation images of OriMag (FIFOs A/B/C, configuration 12 of Fig. 2: one Gaussian
+image per octave, ``cfg.orimag_scale``) and the feature records of Kp (FIFO D). Everything is
+vectorised over features; the only Python loops run over the few interpolation corners.
+
+Choices where the paper is silent (also in README's "Design choices"):
+
+* **Region.** A 16x16 grid of samples centred on the feature's sub-pixel position in octave pixels,
+  one octave pixel apart: grid coordinates ``u, v in {-7.5, ..., 7.5}``. By default the region has
+  this fixed size in every octave (the paper's fixed-scale configuration 12). ``scale_region=True``
+  stretches the grid by ``sigma(scale_f) / sigma(orimag_scale) = 2**((scale_f - orimag_scale) /
+  intervals)``, the ratio of the feature's blur to the blur of the image OriMag used.
+* **Sampling.** Orientation is always taken at the nearest pixel (a 36-bin code cannot be
+  interpolated); magnitude is bilinear (``mag_interp="bilinear"``, the default) or nearest.
+* **Border.** Samples that fall outside the octave image carry zero weight (OriMag's magnitude is
+  already 0 on the outermost ring, so this equals clamping). Every feature gets a descriptor; none
+  are dropped.
+* **Dominant orientation.** Histogram of 36 bins (OriMag's own bins, 10 degrees, bin b centred at
+  b*10 degrees) over the unrotated 16x16 region, each sample weighted by its magnitude times a
+  Gaussian of its distance from the feature, sigma ``ori_sigma`` (grid units). The histogram is
+  circularly smoothed ``ori_smooth`` times with [1, 1, 1] / 3 (Lowe smooths it too; it makes the
+  peak robust to the coarse 10-degree / 5-iteration CORDIC codes). "Interpolation among the three
+  highest peaks" is read as Lowe's parabola through the highest bin and its two neighbours: offset
+  ``0.5 (h[k-1] - h[k+1]) / (h[k-1] - 2 h[k] + h[k+1])`` bins. One orientation per feature (the
+  paper keeps only the dominant one; no extra features for secondary peaks).
+* **Descriptor.** The grid is rotated by the dominant orientation theta (image axes, x right, y
+  down, the convention of eq. 8): sample (u, v) is read at ``c + s R(theta) (u, v)``. Each sample's
+  orientation relative to theta goes into 8 bins of 45 degrees; spatial position into 4x4
+  sub-regions of 4x4 samples. Weights: magnitude x Gaussian window of sigma ``desc_sigma`` (8 =
+  half the region, Lowe) x trilinear interpolation over (row, column, orientation) bins. The 128
+  values (row-major over sub-regions, then orientation) are normalised to unit length, clamped at
+  0.2, renormalised and quantised as ``min(255, round(512 v))`` (Lowe; OpenCV uses the same
+  factor).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import SiftConfig
+from .features import feature_positions
+
+__all__ = ["DescriptorParams", "DEFAULT_PARAMS", "dominant_orientation", "describe"]
+
+
+@dataclass(frozen=True)
+class DescriptorParams:
+    region: int = 16            #: samples per side of the region (16 x 16, III-C)
+    subregions: int = 4         #: 4 x 4 sub-regions
+    desc_bins: int = 8          #: orientation bins per sub-region
+    ori_sigma: float = 4.0      #: Gaussian distance weight of the orientation histogram (grid units)
+    ori_smooth: int = 2         #: passes of circular [1,1,1]/3 smoothing of the 36-bin histogram
+    desc_sigma: float = 8.0     #: Gaussian window of the descriptor (grid units), Lowe: half the width
+    mag_interp: str = "bilinear"  #: "bilinear" or "nearest" sampling of the magnitude image
+    scale_region: bool = False  #: stretch the region with the feature's scale inside the octave
+    clamp: float = 0.2          #: Lowe's illumination clamp
+    quant: float = 512.0        #: byte quantisation factor
+
+    def __post_init__(self):
+        if self.mag_interp not in ("bilinear", "nearest"):
+            raise ValueError(f"mag_interp must be 'bilinear' or 'nearest', got {self.mag_interp!r}")
+        if self.region % self.subregions:
+            raise ValueError(f"region ({self.region}) must be a multiple of subregions ({self.subregions})")
+
+
+DEFAULT_PARAMS = DescriptorParams()
+
+
+def _grid(p: DescriptorParams):
+    """Grid coordinates (u, v) of the region's samples, each of shape (R*R,), row-major (v outer)."""
+    g = np.arange(p.region, dtype=np.float64) - (p.region - 1) / 2.0
+    v, u = np.meshgrid(g, g, indexing="ij")
+    return u.ravel(), v.ravel()
+
+
+def _region_scale(feats, cfg: SiftConfig, p: DescriptorParams) -> np.ndarray:
+    if not p.scale_region:
+        return np.ones(len(feats))
+    scale_f = feature_positions(feats, cfg.kp_frac_bits)[4]
+    return 2.0 ** ((scale_f - cfg.orimag_scale) / cfg.intervals)
+
+
+def _sample(mag, ori, cx, cy, theta, s, p: DescriptorParams):
+    """Sample one octave's images on the (rotated, scaled) grid of each feature.
+
+    Returns ``(m, b)`` of shape (n, R*R): magnitude (float, 0 outside the image) and orientation bin
+    (int, nearest pixel)."""
+    h, w = mag.shape
+    u, v = _grid(p)
+    c, sn = np.cos(theta)[:, None], np.sin(theta)[:, None]
+    s = s[:, None]
+    px = cx[:, None] + s * (c * u - sn * v)
+    py = cy[:, None] + s * (sn * u + c * v)
+    ix = np.floor(px + 0.5).astype(np.int64)
+    iy = np.floor(py + 0.5).astype(np.int64)
+    inside = (ix >= 0) & (ix < w) & (iy >= 0) & (iy < h)
+    b = ori[np.clip(iy, 0, h - 1), np.clip(ix, 0, w - 1)]
+    magf = mag.astype(np.float64)
+    if p.mag_interp == "nearest":
+        m = np.where(inside, magf[np.clip(iy, 0, h - 1), np.clip(ix, 0, w - 1)], 0.0)
+    else:
+        x0 = np.floor(px).astype(np.int64)
+        y0 = np.floor(py).astype(np.int64)
+        fx, fy = px - x0, py - y0
+        m = np.zeros_like(px)
+        for dy, wy in ((0, 1.0 - fy), (1, fy)):
+            for dx, wx in ((0, 1.0 - fx), (1, fx)):
+                xx, yy = x0 + dx, y0 + dy
+                ok = (xx >= 0) & (xx < w) & (yy >= 0) & (yy < h)
+                m += np.where(ok, magf[np.clip(yy, 0, h - 1), np.clip(xx, 0, w - 1)], 0.0) * wx * wy
+    return m, b
+
+
+def _per_octave(orimag, feats, cfg, fn):
+    """Run ``fn(mag, ori, index_array)`` for each octave's features (features of one octave share an
+    image, so this is the only loop: over at most ``cfg.octaves`` octaves)."""
+    for o in np.unique(feats["octave"]):
+        idx = np.flatnonzero(feats["octave"] == o)
+        mag, ori = orimag[int(o)]
+        fn(np.asarray(mag), np.asarray(ori), idx)
+
+
+def dominant_orientation(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFAULT_PARAMS):
+    """Dominant orientation (radians in [0, 2 pi), image axes) of each feature, and the histograms.
+
+    ``orimag`` is the list of per-octave ``(mag, bin)`` images of :func:`golden.orimag.orimag_pyramid`."""
+    p = params
+    feats = np.asarray(feats)
+    n, nb = len(feats), cfg.ori_bins
+    hist = np.zeros((n, nb))
+    if n == 0:
+        return np.zeros(0), hist
+    _, _, xo, yo, _ = feature_positions(feats, cfg.kp_frac_bits)
+    sc = _region_scale(feats, cfg, p)
+    u, v = _grid(p)
+    gw = np.exp(-(u * u + v * v) / (2.0 * p.ori_sigma ** 2))
+
+    def fill(mag, ori, idx):
+        m, b = _sample(mag, ori, xo[idx], yo[idx], np.zeros(len(idx)), sc[idx], p)
+        wts = m * gw[None, :]
+        flat = (np.arange(len(idx))[:, None] * nb + b).ravel()
+        hist[idx] = np.bincount(flat, weights=wts.ravel(), minlength=len(idx) * nb).reshape(len(idx), nb)
+
+    _per_octave(orimag, feats, cfg, fill)
+    hs = hist.copy()
+    for _ in range(p.ori_smooth):
+        hs = (np.roll(hs, 1, axis=1) + hs + np.roll(hs, -1, axis=1)) / 3.0
+    k = np.argmax(hs, axis=1)
+    rows = np.arange(n)
+    left, mid, right = hs[rows, (k - 1) % nb], hs[rows, k], hs[rows, (k + 1) % nb]
+    den = left - 2.0 * mid + right
+    # den < 0 at a strict peak; a flat top (den == 0) keeps the bin centre.
+    off = np.where(den < 0, 0.5 * (left - right) / np.where(den < 0, den, -1.0), 0.0)
+    theta = ((k + off) * (2.0 * math.pi / nb)) % (2.0 * math.pi)
+    return theta, hist
+
+
+def describe(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFAULT_PARAMS):
+    """``(angles_rad, desc)``: dominant orientation of each feature (float64, [0, 2 pi)) and its
+    128-byte descriptor (uint8, shape (n, 128)), in the order of ``feats``."""
+    p = params
+    feats = np.asarray(feats)
+    n = len(feats)
+    ns, nb, nd = p.subregions, p.desc_bins, p.subregions * p.subregions * p.desc_bins
+    theta, _ = dominant_orientation(orimag, feats, cfg, p)
+    if n == 0:
+        return theta, np.zeros((0, nd), dtype=np.uint8)
+    _, _, xo, yo, _ = feature_positions(feats, cfg.kp_frac_bits)
+    sc = _region_scale(feats, cfg, p)
+    u, v = _grid(p)
+    cell = p.region / ns
+    # Continuous sub-region coordinates: sub-region j covers grid columns [j*cell, (j+1)*cell) and its
+    # centre sits at j, so a sample interpolates between the two nearest sub-region centres.
+    bx = (u + p.region / 2.0) / cell - 0.5
+    by = (v + p.region / 2.0) / cell - 0.5
+    gw = np.exp(-(u * u + v * v) / (2.0 * p.desc_sigma ** 2))
+    x0, y0 = np.floor(bx).astype(np.int64), np.floor(by).astype(np.int64)
+    fx, fy = bx - x0, by - y0
+    raw = np.zeros((n, nd))
+    bin_rad = 2.0 * math.pi / cfg.ori_bins
+
+    def fill(mag, ori, idx):
+        k = len(idx)
+        m, b = _sample(mag, ori, xo[idx], yo[idx], theta[idx], sc[idx], p)
+        rel = ((b * bin_rad - theta[idx][:, None]) % (2.0 * math.pi)) * (nb / (2.0 * math.pi))
+        o0 = np.floor(rel).astype(np.int64)
+        fo = rel - o0
+        wbase = m * gw[None, :]
+        acc = np.zeros(k * nd)
+        fi = np.arange(k)[:, None] * nd
+        for dy, wy in ((0, 1.0 - fy), (1, fy)):
+            yy = y0 + dy
+            for dx, wx in ((0, 1.0 - fx), (1, fx)):
+                xx = x0 + dx
+                ok = ((xx >= 0) & (xx < ns) & (yy >= 0) & (yy < ns)).astype(np.float64)
+                cellidx = (np.clip(yy, 0, ns - 1) * ns + np.clip(xx, 0, ns - 1)) * nb
+                wsp = (wx * wy * ok)[None, :] * wbase
+                for do, wo in ((0, 1.0 - fo), (1, fo)):
+                    flat = fi + cellidx[None, :] + (o0 + do) % nb
+                    acc += np.bincount(flat.ravel(), weights=(wsp * wo).ravel(), minlength=k * nd)
+        raw[idx] = acc.reshape(k, nd)
+
+    _per_octave(orimag, feats, cfg, fill)
+    norm = np.linalg.norm(raw, axis=1, keepdims=True)
+    vec = raw / np.where(norm > 0, norm, 1.0)
+    vec = np.minimum(vec, p.clamp)
+    norm = np.linalg.norm(vec, axis=1, keepdims=True)
+    vec = vec / np.where(norm > 0, norm, 1.0)
+    desc = np.minimum(np.round(vec * p.quant), 255).astype(np.uint8)
+    return theta, desc

@@ -1,0 +1,85 @@
+"""Descriptor matching and its ground truth (V-A).
+
+The paper matches on the NIOS II with the BBF algorithm of Beis and Lowe [27], "as suggested in the
+original SIFT paper". Here BBF is OpenCV's FLANN randomised kd-trees (a best-bin-first search over
+several trees with a bounded number of leaf checks) and the ambiguity rejection is Lowe's ratio
+test: keep a match when the nearest neighbour is closer than ``ratio`` times the second nearest.
+
+A match is *correct* when the known homography maps A's point within ``tol`` pixels of B's point.
+"""
+
+from __future__ import annotations
+
+import os
+
+import cv2
+import numpy as np
+
+__all__ = ["FLANN_TREES", "FLANN_CHECKS", "match", "correct_matches", "read_homography"]
+
+FLANN_KDTREE = 1
+FLANN_TREES = 4       #: randomised kd-trees
+FLANN_CHECKS = 128    #: leaves examined per query; ample for a few hundred 128-D points
+
+
+def match(desc_a, desc_b, ratio: float = 0.8) -> np.ndarray:
+    """Index pairs ``(i_a, i_b)`` (int array, shape (m, 2)) of matches A -> B passing the ratio test.
+
+    The ratio test needs two neighbours, so when B has fewer than two descriptors nothing matches."""
+    a = np.asarray(desc_a, dtype=np.float32)
+    b = np.asarray(desc_b, dtype=np.float32)
+    if a.ndim != 2 or b.ndim != 2 or (a.size and b.size and a.shape[1] != b.shape[1]):
+        raise ValueError(f"descriptors must be 2-D with equal widths, got {a.shape} and {b.shape}")
+    if len(a) == 0 or len(b) < 2:
+        return np.zeros((0, 2), dtype=np.int64)
+    # FLANN's kd-tree construction is randomised; a fixed seed makes a run reproducible.
+    cv2.setRNGSeed(0)
+    flann = cv2.FlannBasedMatcher(dict(algorithm=FLANN_KDTREE, trees=FLANN_TREES), dict(checks=FLANN_CHECKS))
+    knn = flann.knnMatch(np.ascontiguousarray(a), np.ascontiguousarray(b), k=2)
+    out = [(m[0].queryIdx, m[0].trainIdx) for m in knn
+           if len(m) == 2 and m[0].distance < ratio * m[1].distance]
+    return np.array(out, dtype=np.int64).reshape(-1, 2)
+
+
+def apply_homography(H, pts) -> np.ndarray:
+    """Map (n, 2) points through the 3x3 homography ``H``."""
+    p = np.asarray(pts, dtype=np.float64).reshape(-1, 2)
+    q = np.c_[p, np.ones(len(p))] @ np.asarray(H, dtype=np.float64).T
+    return q[:, :2] / q[:, 2:3]
+
+
+def correct_matches(pts_a, pts_b, H, tol: float = 3.0) -> np.ndarray:
+    """Boolean per match: ``H @ pts_a[i]`` lies within ``tol`` pixels of ``pts_b[i]``.
+
+    ``pts_a`` and ``pts_b`` are the (m, 2) matched points (x, y), row i of each being match i."""
+    a = np.asarray(pts_a, dtype=np.float64).reshape(-1, 2)
+    b = np.asarray(pts_b, dtype=np.float64).reshape(-1, 2)
+    if len(a) != len(b):
+        raise ValueError(f"pts_a and pts_b must have one row per match, got {len(a)} and {len(b)}")
+    return np.hypot(*(apply_homography(H, a) - b).T) <= tol
+
+
+def read_homography(path) -> np.ndarray:
+    """Read a 3x3 homography written by ``numpy.savetxt`` (three rows of three numbers).
+
+    Raises ``ValueError`` naming the file when it is missing, not numeric, not 3x3, not finite or
+    singular."""
+    path = os.fspath(path)
+    try:
+        with open(path, encoding="utf-8") as f:
+            text = f.read()
+    except OSError as e:
+        raise ValueError(f"cannot read homography file {path!r}: {e.strerror or e}") from e
+    rows = [ln.split() for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+    if len(rows) != 3 or any(len(r) != 3 for r in rows):
+        shape = [len(r) for r in rows]
+        raise ValueError(f"homography file {path!r} must hold 3 rows of 3 numbers, got rows of lengths {shape}")
+    try:
+        H = np.array([[float(t) for t in r] for r in rows])
+    except ValueError as e:
+        raise ValueError(f"homography file {path!r} holds a non-numeric entry: {e}") from e
+    if not np.all(np.isfinite(H)):
+        raise ValueError(f"homography file {path!r} holds a non-finite entry")
+    if abs(np.linalg.det(H)) < 1e-12:
+        raise ValueError(f"homography in {path!r} is singular")
+    return H

@@ -1,0 +1,82 @@
+"""The configuration object: derived constants and validation."""
+
+import math
+
+import pytest
+
+from golden import DEFAULT, ConfigError, SiftConfig
+from golden.config import integer_gaussian_kernel
+
+
+def test_defaults_match_the_paper():
+    c = DEFAULT
+    assert (c.width, c.height, c.octaves, c.scales) == (320, 240, 3, 6)
+    assert c.fifo_depths == (127, 256, 512)
+    assert (c.cordic_iterations, c.cordic_int_bits, c.cordic_frac_bits) == (5, 11, 8)
+    assert (c.mag_bits, c.ori_bins, c.dog_bits, c.dog_signed) == (10, 36, 5, False)
+    assert (c.kp_int_bits, c.kp_frac_bits, c.edge_r) == (20, 8, 10)
+    assert c.clocks == {"pixel": 320 * 240 * 30, "kp": 50e6, "orimag": 100e6}
+    assert round(c.kp_hz / c.pixel_clock_hz, 1) == 21.7
+
+
+def test_kernels_have_end_taps_zero_or_one_and_are_symmetric():
+    for ko in DEFAULT.kernels:
+        assert len(ko) == DEFAULT.scales
+        for k in ko:
+            assert len(k) == 7 and k == k[::-1] and k[0] in (0, 1) and max(k) == k[3] <= 255
+
+
+def test_kernel_sigma_close_to_target():
+    for inc, eff in zip(DEFAULT.increments, DEFAULT.kernel_sigmas):
+        for a, b in zip(inc, eff):
+            assert abs(a - b) / a < 0.05
+
+
+def test_norm_multiplier_rounds_like_division():
+    for ko in DEFAULT.kernels:
+        for k in ko:
+            n = sum(k)
+            mult, shift = DEFAULT.norm(k)
+            assert mult < 1 << DEFAULT.norm_bits
+            bad = [acc for acc in range(0, 255 * n + 1)
+                   if ((acc * mult + (1 << (shift - 1))) >> shift) != (2 * acc + n) // (2 * n)]
+            # multiply-and-shift differs from exact rounding only on exact .5 ties, if at all
+            assert all(2 * (acc % n) == n for acc in bad)
+
+
+def test_cordic_table():
+    c = DEFAULT
+    assert c.cordic_atan == tuple(round(math.degrees(math.atan(2.0 ** -i)) / 10 * 256) for i in range(5))
+    assert abs(c.cordic_gain - 1.647) < 2e-3
+    assert int(255 * math.sqrt(2) * c.cordic_gain) == 593  # the paper's "594" fits 10 bits
+
+
+@pytest.mark.parametrize("kw, msg", [
+    ({"fifo_depths": (0, 256, 512)}, "depth must be >= 1"),
+    ({"fifo_depths": (127, 256)}, "one depth per octave"),
+    ({"sigma0": 2.5}, "cannot hold"),
+    ({"width": 40, "height": 30, "octaves": 4, "fifo_depths": (1, 2, 3, 4)}, "smaller than the 7-tap kernel"),
+    ({"kernel_taps": 5}, "must be 7"),
+    ({"width": 0}, "positive integer"),
+    ({"seed_scale": 3}, "seed_scale"),
+    ({"dog_bits": 12}, "dog_bits"),
+    ({"kp_hz": 0}, "kp_hz"),
+])
+def test_impossible_values_raise_clear_errors(kw, msg):
+    with pytest.raises(ConfigError, match=msg):
+        SiftConfig(**kw)
+
+
+def test_integer_kernel_rejects_unholdable_sigma():
+    _, _, err = integer_gaussian_kernel(3.0)
+    assert err > 0.1
+    k, s, err = integer_gaussian_kernel(1.25)
+    assert k[0] == 1 and abs(s - 1.25) < 0.05 and err < 0.1
+
+
+def test_config_is_frozen_and_replace_revalidates():
+    with pytest.raises(Exception):
+        DEFAULT.width = 3
+    assert DEFAULT.replace(dog_signed=True, dog_bits=9).dog_max == 255
+    with pytest.raises(ConfigError):
+        DEFAULT.replace(octaves=6)

@@ -1,0 +1,233 @@
+"""The golden model against independent float references (OpenCV / numpy), with stated bounds."""
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from golden import DEFAULT, SiftConfig
+from golden.dog import decimate, dog, gauss_pass, gaussian, pyramid
+from golden.kp import REASONS, candidates, detect, refine
+from golden.orimag import cordic, gradients, orimag_pyramid
+from golden.pipeline import run
+
+#: Largest |golden - float| of a Gaussian image inside its valid region, in 8-bit LSBs, when the
+#: float reference uses the same (normalised) integer kernels: one rounding per pass, not compounding.
+GAUSS_BOUND = 2.0
+
+
+def test_gaussian_cascade_vs_float(photos):
+    for img in photos.values():
+        gs, _ = pyramid(img, DEFAULT)
+        for o in range(DEFAULT.octaves):
+            seed = img if o == 0 else decimate(gs[o - 1][DEFAULT.seed_scale])
+            f = seed.astype(np.float64)
+            for s, k in enumerate(DEFAULT.kernels[o]):
+                kk = np.array(k, float) / sum(k)
+                f = cv2.sepFilter2D(f, -1, kk, kk, borderType=cv2.BORDER_REPLICATE)
+                m = 3 * (s + 1)   # pixels whose cascade never touched a border
+                err = np.abs(gs[o][s].astype(float) - f)[m:-m, m:-m].max()
+                assert err <= GAUSS_BOUND, (o, s, err)
+
+
+def test_pass_borders_copy_the_centre_tap():
+    rng = np.random.default_rng(1)
+    img = rng.integers(0, 256, (20, 17), dtype=np.uint8)
+    k = DEFAULT.kernels[0][3]
+    r = gauss_pass(img, k, DEFAULT, axis=1)
+    assert np.array_equal(r[:, :3], img[:, :3]) and np.array_equal(r[:, -3:], img[:, -3:])
+    c = gauss_pass(img, k, DEFAULT, axis=0)
+    assert np.array_equal(c[:3], img[:3]) and np.array_equal(c[-3:], img[-3:])
+    g = gaussian(img, k, DEFAULT)
+    assert np.array_equal(g, gauss_pass(r, k, DEFAULT, axis=0))
+    flat = np.full((12, 12), 77, np.uint8)
+    assert np.array_equal(gaussian(flat, k, DEFAULT), flat)
+
+
+def test_dog_sign_and_saturation():
+    g = np.array([[[0, 10, 200]], [[40, 5, 0]]], np.uint8)
+    assert dog(g, DEFAULT).tolist() == [[[31, 0, 0]]]
+    sc = DEFAULT.replace(dog_signed=True, dog_bits=9)
+    assert dog(g, sc).tolist() == [[[40, -5, -200]]]
+    _, ds = pyramid(np.random.default_rng(0).integers(0, 256, (240, 320), dtype=np.uint8), DEFAULT)
+    for d in ds:
+        assert d.min() >= 0 and d.max() <= 31
+        assert not d[:, :3, :3].any() and not d[:, -3:, -3:].any()  # unfiltered corners: DoG 0
+
+
+def test_pyramid_shapes_and_decimation():
+    cfg = SiftConfig(width=48, height=32)
+    gs, ds = pyramid(np.zeros((32, 48), np.uint8), cfg)
+    assert [g.shape for g in gs] == [(6, 32, 48), (6, 16, 24), (6, 8, 12)]
+    assert [d.shape for d in ds] == [(5, 32, 48), (5, 16, 24), (5, 8, 12)]
+    a = np.arange(35).reshape(5, 7)
+    assert np.array_equal(decimate(a), a[0::2, 0::2])
+    with pytest.raises(ValueError, match="expected a 48x32"):
+        pyramid(np.zeros((10, 10), np.uint8), cfg)
+
+
+def test_cordic_exhaustive_vs_float():
+    """Every gradient pair an 8-bit image can give: orientation within 0.85 bin, magnitude within 2."""
+    d = np.arange(-255, 256)
+    dx, dy = np.meshgrid(d, d)
+    mag, b = cordic(dx, dy, DEFAULT)
+    ang = np.degrees(np.arctan2(dy, dx)) % 360 / (360 / DEFAULT.ori_bins)
+    err_bin = np.abs((b - ang + 18) % 36 - 18)
+    nz = (dx != 0) | (dy != 0)
+    assert err_bin[nz].max() < 0.85
+    err_mag = np.abs(mag - np.hypot(dx, dy) * DEFAULT.cordic_gain)
+    assert err_mag.max() <= 2.0
+    assert mag.max() == 593 and mag.max() < 1 << DEFAULT.mag_bits
+    assert b.min() >= 0 and b.max() < 36
+    assert mag[255, 255] == 0  # (0, 0)
+
+
+def test_gradients_ring_is_zero():
+    g = np.random.default_rng(2).integers(0, 256, (9, 11), dtype=np.uint8)
+    dx, dy = gradients(g)
+    assert dx[4, 5] == int(g[4, 6]) - int(g[4, 4]) and dy[4, 5] == int(g[5, 5]) - int(g[3, 5])
+    for a in (dx, dy):
+        assert not a[0].any() and not a[-1].any() and not a[:, 0].any() and not a[:, -1].any()
+
+
+def _naive_candidates(d, cfg):
+    n, h, w = d.shape
+    out = []
+    for y in range(cfg.kp_border, h - cfg.kp_border):
+        for x in range(cfg.kp_border, w - cfg.kp_border):
+            for s in range(1, n - 1):
+                c = int(d[s, y, x])
+                nb = d[s - 1:s + 2, y - 1:y + 2, x - 1:x + 2].astype(int).ravel().tolist()
+                nb.pop(13)
+                if abs(c) >= cfg.extremum_threshold and (all(c > v for v in nb)
+                                                         or (cfg.dog_signed and all(c < v for v in nb))):
+                    out.append((s, y, x))
+    return out
+
+
+@pytest.mark.parametrize("signed", [False, True])
+def test_candidates_vs_naive_loop(signed):
+    cfg = DEFAULT.replace(dog_signed=signed, dog_bits=9 if signed else 5)
+    rng = np.random.default_rng(3)
+    d = rng.integers(cfg.dog_min, cfg.dog_max + 1, (5, 24, 30)).astype(np.int16)
+    d = cv2.GaussianBlur(d.astype(np.float32).transpose(1, 2, 0), (3, 3), 1).transpose(2, 0, 1).round()
+    d = d.astype(np.int16)
+    s, y, x = candidates(d, cfg)
+    assert list(zip(s.tolist(), y.tolist(), x.tolist())) == _naive_candidates(d, cfg)
+
+
+def _float_refine(d, s, y, x, cfg):
+    """Independent float reference of eq. 4-7 with the same move/reject rules."""
+    n, h, w = d.shape
+    b, cy = cfg.kp_border, y
+    D = d.astype(float)
+    for it in range(cfg.max_moves + 1):
+        c = D[s, y, x]
+        g = 0.5 * np.array([D[s, y, x + 1] - D[s, y, x - 1], D[s, y + 1, x] - D[s, y - 1, x],
+                            D[s + 1, y, x] - D[s - 1, y, x]])
+        dxx = D[s, y, x + 1] + D[s, y, x - 1] - 2 * c
+        dyy = D[s, y + 1, x] + D[s, y - 1, x] - 2 * c
+        dss = D[s + 1, y, x] + D[s - 1, y, x] - 2 * c
+        dxy = (D[s, y + 1, x + 1] - D[s, y - 1, x + 1] - D[s, y + 1, x - 1] + D[s, y - 1, x - 1]) / 4
+        dxs = (D[s + 1, y, x + 1] - D[s - 1, y, x + 1] - D[s + 1, y, x - 1] + D[s - 1, y, x - 1]) / 4
+        dys = (D[s + 1, y + 1, x] - D[s - 1, y + 1, x] - D[s + 1, y - 1, x] + D[s - 1, y - 1, x]) / 4
+        H = np.array([[dxx, dxy, dxs], [dxy, dyy, dys], [dxs, dys, dss]])
+        if abs(np.linalg.det(H)) < 1e-9:
+            return "singular", None
+        off = -np.linalg.solve(H, g)
+        if np.all(np.abs(off) < 0.5):
+            xi = c + 0.5 * g @ off
+            if abs(xi) < cfg.contrast_threshold:
+                return "contrast", off
+            tr, det = dxx + dyy, dxx * dyy - dxy * dxy
+            if not (det > 0 and tr * tr / det < (cfg.edge_r + 1) ** 2 / cfg.edge_r):
+                return "edge", off
+            return "accepted", (x, y, s, off, xi)
+        if it == cfg.max_moves:
+            return "moves", None
+        st = np.where(np.abs(off) >= 0.5, np.sign(off), 0).astype(int)
+        x, y, s = x + st[0], y + st[1], s + st[2]
+        if x < b or x > w - 1 - b or y < b or y > h - 1 - b or s < 1 or s > n - 2:
+            return "border", None
+        if abs(y - cy) > cfg.window_rows:
+            return "window", None
+    raise AssertionError
+
+
+def test_refinement_vs_float_reference(photos):
+    """On real photographs: same outcome for >= 98 % of candidates; offsets within 1/256 and
+    contrast within the offset truncation's effect where both accept."""
+    agree = total = 0
+    seen = set()
+    for img in photos.values():
+        _, ds = pyramid(img, DEFAULT)
+        for d in ds:
+            s, y, x = candidates(d, DEFAULT)
+            feats, reason, _ = refine(d, s, y, x, DEFAULT)
+            k = 0
+            for i in range(len(s)):
+                ref, val = _float_refine(d, int(s[i]), int(y[i]), int(x[i]), DEFAULT)
+                got = REASONS[reason[i]]
+                seen.add(got)
+                total += 1
+                agree += ref == got
+                if got == "accepted":
+                    f = feats[k]
+                    k += 1
+                    if ref == "accepted":
+                        rx, ry, rs, off, xi = val
+                        assert (f["x"], f["y"], f["scale"]) == (rx, ry, rs)
+                        q = np.array([f["off_x"], f["off_y"], f["off_s"]]) / 256
+                        assert np.abs(q - off).max() <= 1 / 256 + 1e-9
+                        # offsets are truncated to 1/256: xi may differ by |g|_1 / 2 of that, plus a floor
+                        gsum = abs(int(d[rs, ry, rx + 1]) - int(d[rs, ry, rx - 1])) + abs(
+                            int(d[rs, ry + 1, rx]) - int(d[rs, ry - 1, rx])) + abs(
+                            int(d[rs + 1, ry, rx]) - int(d[rs - 1, ry, rx]))
+                        assert abs(f["contrast"] / 256 - xi) <= (gsum / 4 + 1) / 256 + 1e-9
+    assert total > 1000 and agree / total >= 0.98, (agree, total)
+    assert {"accepted", "contrast", "moves"} <= seen
+
+
+def test_each_rejection_path_is_reachable():
+    """Random smooth DoG stacks exercise every outcome of the Kp decision tree."""
+    rng = np.random.default_rng(7)
+    seen = {}
+    cfg = DEFAULT.replace(dog_signed=True, dog_bits=9, window_rows=1)
+    for _ in range(40):
+        d = rng.normal(0, 40, (5, 40, 40)).astype(np.float32)
+        d = np.stack([cv2.GaussianBlur(p, (0, 0), rng.uniform(0.6, 2.0)) for p in d])
+        d = np.clip(np.round(d), -256, 255).astype(np.int16)
+        s, y, x = candidates(d, cfg)
+        _, reason, _ = refine(d, s, y, x, cfg)
+        for r in reason:
+            seen[REASONS[r]] = seen.get(REASONS[r], 0) + 1
+    assert set(seen) >= {"accepted", "moves", "border", "window", "contrast", "edge"}, seen
+
+
+def test_switches_of_fig2():
+    img = cv2.imread(str(__import__("tests.conftest", fromlist=["DATA"]).DATA / "coffee.png"), 0)
+    base = run(img, DEFAULT).features
+    norefine = run(img, DEFAULT.replace(refine=False)).features
+    nostab = run(img, DEFAULT.replace(stability=False)).features
+    assert not norefine["off_x"].any() and not norefine["moves"].any()
+    assert len(nostab) > len(base) >= 12
+
+
+def test_detect_sorted_and_in_bounds(photos):
+    for img in photos.values():
+        fr = run(img, DEFAULT)
+        f = fr.features
+        assert len(f) >= 12
+        key = list(zip(f["octave"], f["y"], f["x"], f["scale"]))
+        assert key == sorted(key)
+        for o in range(DEFAULT.octaves):
+            w, h = DEFAULT.octave_size(o)
+            fo = f[f["octave"] == o]
+            b = DEFAULT.kp_border
+            assert ((fo["x"] >= b) & (fo["x"] < w - b) & (fo["y"] >= b) & (fo["y"] < h - b)).all()
+            assert ((fo["scale"] >= 1) & (fo["scale"] <= 3)).all()
+            assert (np.abs(fo[["off_x", "off_y", "off_s"]].tolist()) < 128).all()
+            assert (np.abs(fo["contrast"]) >= DEFAULT.contrast_threshold_fx).all()
+        om = orimag_pyramid(fr.gauss, DEFAULT)
+        assert [m.shape for m, _ in om] == [DEFAULT.octave_size(o)[::-1] for o in range(3)]
