@@ -1,0 +1,250 @@
+"""The ``siftrtl`` command line (one entry point; ``siftrtl SUBCOMMAND --help`` for each).
+
+User mistakes (missing or unreadable files, bad parameters, unwritable outputs) print one line
+``siftrtl: error: ...`` and exit with status 2; nothing is half-written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import time
+
+from golden.config import ConfigError, SiftConfig
+
+from .io import SAMPLE, UserError, check_writable, load_frames, load_image, write_json
+
+__all__ = ["main", "build_parser", "config_from_args"]
+
+
+# ---------------------------------------------------------------- configuration options
+def _parse_value(field: dataclasses.Field, text: str):
+    t = field.type if isinstance(field.type, str) else getattr(field.type, "__name__", str(field.type))
+    try:
+        if field.name == "fifo_depths":
+            return tuple(int(v) for v in text.split(","))
+        if t == "bool":
+            if text.lower() in ("1", "true", "yes", "on"):
+                return True
+            if text.lower() in ("0", "false", "no", "off"):
+                return False
+            raise ValueError(text)
+        if t == "int":
+            return int(text)
+        if "float" in t:
+            return None if text.lower() == "none" else float(text)
+    except ValueError:
+        raise UserError(f"--set {field.name}: cannot read {text!r} as {t}") from None
+    raise UserError(f"--set {field.name}: unsupported type {t}")
+
+
+def config_from_args(args, **overrides) -> SiftConfig:
+    """The SiftConfig of a command: defaults, then ``--set KEY=VALUE`` options, then ``overrides``."""
+    fields = {f.name: f for f in dataclasses.fields(SiftConfig)}
+    kw = {}
+    for item in getattr(args, "set", None) or []:
+        if "=" not in item:
+            raise UserError(f"--set takes KEY=VALUE, got {item!r}")
+        k, v = item.split("=", 1)
+        k = k.strip().replace("-", "_")
+        if k not in fields:
+            raise UserError(f"--set: unknown parameter {k!r} (known: {', '.join(sorted(fields))})")
+        kw[k] = _parse_value(fields[k], v.strip())
+    kw.update({k: v for k, v in overrides.items() if v is not None})
+    try:
+        return SiftConfig(**kw)
+    except ConfigError as e:
+        raise UserError(f"bad configuration: {e}") from None
+    except TypeError as e:
+        raise UserError(f"bad configuration: {e}") from None
+
+
+def _add_config(p):
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override a configuration parameter (repeatable), e.g. --set contrast_threshold=4 "
+                        "--set dog_signed=1 --set dog_bits=9 --set fifo_depths=127,256,512")
+
+
+# ---------------------------------------------------------------- golden
+def _golden_frame(frame, cfg):
+    from golden.descriptor import describe
+    from golden.pipeline import run
+
+    fr = run(frame, cfg)
+    angles, desc = describe(fr.orimag, fr.features, cfg)
+    return fr, angles, desc
+
+
+def cmd_golden(args):
+    from .report import feature_records, plot_features
+
+    cfg = config_from_args(args)
+    path = args.image or str(SAMPLE)
+    for out in (args.json, args.plot):
+        if out:
+            check_writable(out)
+    frame, resized = load_image(path, cfg.width, cfg.height)
+    t0 = time.perf_counter()
+    fr, angles, desc = _golden_frame(frame, cfg)
+    wall = time.perf_counter() - t0
+    recs = feature_records(fr.features, cfg, angles)
+    if args.descriptors:
+        for r, d in zip(recs, desc):
+            r["descriptor"] = d.tolist()
+    per_oct = [sum(r["octave"] == o for r in recs) for o in range(cfg.octaves)]
+    print(f"{path}: {len(recs)} features (per octave {per_oct}) in {wall * 1000:.1f} ms"
+          + (f" [resized to {cfg.width}x{cfg.height}]" if resized else ""))
+    report = {
+        "input": path, "width": cfg.width, "height": cfg.height, "resized": resized, "backend": "golden",
+        "frames": [{"features": recs, "fifo_max_occupancy": None, "fifo_overflows": None, "cycles": None,
+                    "matches_golden": None,
+                    "kp_stats": [{"words": s.words, "border": s.border, "noncandidate": s.noncandidate,
+                                  "candidate_words": s.candidate_words, "outcomes": s.outcomes}
+                                 for s in fr.kp_stats]}],
+        "wall_s": wall, "sim_cycles_per_s": None, "config": cfg.summary(),
+    }
+    if args.json:
+        write_json(args.json, report)
+    if args.plot:
+        plot_features(args.plot, frame, recs)
+    return 0
+
+
+# ---------------------------------------------------------------- match
+def cmd_match(args):
+    import numpy as np
+
+    from golden.features import feature_positions
+    from golden.match import correct_matches, match, read_homography
+
+    from .report import plot_matches
+
+    cfg = config_from_args(args)
+    for out in (args.json, args.plot):
+        if out:
+            check_writable(out)
+    H = None
+    if args.homography:
+        try:
+            H = read_homography(args.homography)
+        except (OSError, ValueError) as e:
+            raise UserError(f"{args.homography}: {e}") from None
+    a, _ = load_image(args.image_a, cfg.width, cfg.height)
+    b, _ = load_image(args.image_b, cfg.width, cfg.height)
+    fa, ang_a, da = _golden_frame(a, cfg)
+    fb, ang_b, db = _golden_frame(b, cfg)
+    idx = match(da, db, ratio=args.ratio)
+    xa, ya = feature_positions(fa.features, cfg.kp_frac_bits)[:2]
+    xb, yb = feature_positions(fb.features, cfg.kp_frac_bits)[:2]
+    pairs = [[float(xa[i]), float(ya[i]), float(xb[j]), float(yb[j])] for i, j in idx]
+    report = {"features_a": int(len(fa.features)), "features_b": int(len(fb.features)),
+              "matches": len(pairs), "correct": None, "correct_rate": None, "pairs": pairs,
+              "ratio": args.ratio}
+    ok = None
+    if H is not None:
+        pa = np.array([[p[0], p[1]] for p in pairs]).reshape(-1, 2)
+        pb = np.array([[p[2], p[3]] for p in pairs]).reshape(-1, 2)
+        ok = correct_matches(pa, pb, H, tol=args.tol)
+        report["correct"] = int(ok.sum())
+        report["correct_rate"] = float(ok.mean()) if len(ok) else None
+    msg = f"{report['features_a']} / {report['features_b']} features, {len(pairs)} matches"
+    if ok is not None:
+        rate = report["correct_rate"]
+        msg += f", {report['correct']} correct ({100 * rate:.2f} %)" if rate is not None else ", 0 correct"
+    print(msg)
+    if args.json:
+        write_json(args.json, report)
+    if args.plot:
+        plot_matches(args.plot, a, b, pairs, ok)
+    return 0
+
+
+# ---------------------------------------------------------------- bench
+def cmd_bench(args):
+    cfg = config_from_args(args)
+    if args.what == "golden":
+        from .evaluate import bench_golden
+
+        frame, _ = load_image(args.image or str(SAMPLE), cfg.width, cfg.height)
+        r = bench_golden(frame, cfg, repeats=args.repeats)
+        for k, v in r.items():
+            print(f"{k}: {v:.4g}" if isinstance(v, float) else f"{k}: {v}")
+        if args.json:
+            write_json(args.json, r)
+        return 0
+    raise UserError(f"unknown benchmark {args.what!r}")
+
+
+# ---------------------------------------------------------------- evaluate
+def cmd_evaluate(args):
+    from .evaluate import evaluate, format_table
+
+    cfg = config_from_args(args)
+    if args.json:
+        check_writable(args.json)
+    res = evaluate(cfg, quick=args.quick)
+    print(format_table(res))
+    if args.json:
+        write_json(args.json, res)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="siftrtl", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="cmd", required=True, metavar="SUBCOMMAND")
+
+    g = sub.add_parser("golden", help="features of one image from the bit-exact golden model")
+    g.add_argument("image", nargs="?", help="image file (default: the bundled sample photograph)")
+    g.add_argument("--json", metavar="OUT", help="write the report as JSON")
+    g.add_argument("--plot", metavar="OUT.png", help="draw the features on the frame")
+    g.add_argument("--descriptors", action="store_true", help="include the 128-byte descriptors in the JSON")
+    _add_config(g)
+    g.set_defaults(func=cmd_golden)
+
+    m = sub.add_parser("match", help="descriptors of two images and their matches (FLANN kd-tree + ratio test)")
+    m.add_argument("image_a")
+    m.add_argument("image_b")
+    m.add_argument("--homography", metavar="FILE",
+                   help="3x3 matrix (numpy.savetxt text) mapping A's pixels to B's: counts correct matches")
+    m.add_argument("--ratio", type=float, default=0.8, help="Lowe's ratio test threshold (default 0.8)")
+    m.add_argument("--tol", type=float, default=3.0, help="pixels within which a match is correct (default 3)")
+    m.add_argument("--json", metavar="OUT")
+    m.add_argument("--plot", metavar="OUT.png", help="A and B side by side with the matches (Fig. 11)")
+    _add_config(m)
+    m.set_defaults(func=cmd_match)
+
+    b = sub.add_parser("bench", help="benchmarks that print figures (golden vs OpenCV)")
+    b.add_argument("what", choices=["golden"], help="golden: golden frame time vs OpenCV SIFT")
+    b.add_argument("image", nargs="?")
+    b.add_argument("--repeats", type=int, default=5)
+    b.add_argument("--json", metavar="OUT")
+    _add_config(b)
+    b.set_defaults(func=cmd_bench)
+
+    e = sub.add_parser("evaluate", help="golden pipeline vs OpenCV SIFT on warped photographs")
+    e.add_argument("--quick", action="store_true", help="two images, three transforms")
+    e.add_argument("--json", metavar="OUT")
+    _add_config(e)
+    e.set_defaults(func=cmd_evaluate)
+    return p
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except UserError as e:
+        print(f"siftrtl: error: {e}", file=sys.stderr)
+        return 2
+    except ConfigError as e:
+        print(f"siftrtl: error: bad configuration: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("siftrtl: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,96 @@
+"""The command line as a user runs it: outputs, JSON keys, and one-line errors for bad input."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from sim.cli import main
+from sim.io import SAMPLE
+
+
+def run_cli(*args):
+    """Run ``siftrtl`` in a subprocess (like a user); returns (rc, stdout, stderr)."""
+    p = subprocess.run([sys.executable, "-m", "sim.cli", *map(str, args)], capture_output=True, text=True,
+                       timeout=600)
+    return p.returncode, p.stdout, p.stderr
+
+
+def test_golden_json_and_plot(tmp_path):
+    out, png = tmp_path / "g.json", tmp_path / "g.png"
+    assert main(["golden", str(SAMPLE), "--json", str(out), "--plot", str(png)]) == 0
+    rep = json.loads(out.read_text())
+    assert rep["width"] == 320 and rep["height"] == 240 and rep["backend"] == "golden"
+    fr = rep["frames"][0]
+    assert {"features", "fifo_max_occupancy", "fifo_overflows", "cycles", "matches_golden"} <= set(fr)
+    assert len(fr["features"]) >= 12
+    f = fr["features"][0]
+    assert {"x", "y", "octave", "scale", "orientation_deg"} <= set(f)
+    assert 0 <= f["x"] < 320 and 0 <= f["y"] < 240
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_golden_default_input_and_resize(tmp_path, capsys):
+    import cv2
+    big = tmp_path / "big.png"
+    cv2.imwrite(str(big), cv2.resize(cv2.imread(str(SAMPLE)), (640, 480)))
+    out = tmp_path / "r.json"
+    assert main(["golden", str(big), "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["resized"] is True
+    assert "resized to 320x240" in capsys.readouterr().out
+    assert main(["golden"]) == 0
+
+
+def _bad_inputs(tmp_path):
+    import cv2
+    tiny = tmp_path / "tiny.png"
+    cv2.imwrite(str(tiny), np.zeros((1, 1), np.uint8))
+    txt = tmp_path / "not_image.png"
+    txt.write_text("hello")
+    hom = tmp_path / "bad_h.txt"
+    hom.write_text("1 0 0\n0 1\n")
+    return {
+        "missing": (["golden", tmp_path / "nope.png"], "no such file"),
+        "not an image": (["golden", txt], "not an image"),
+        "1 pixel": (["golden", tiny], "too small"),
+        "bad homography": (["match", SAMPLE, SAMPLE, "--homography", hom], "bad_h.txt"),
+        "missing homography": (["match", SAMPLE, SAMPLE, "--homography", tmp_path / "no_h.txt"], "no_h.txt"),
+        "bad parameter": (["golden", "--set", "fifo_depths=0,1,2"], "depth must be >= 1"),
+        "unknown parameter": (["golden", "--set", "bogus=1"], "unknown parameter"),
+        "sigma": (["golden", "--set", "sigma0=3"], "cannot hold"),
+        "unwritable json": (["golden", "--json", tmp_path / "no" / "dir" / "x.json"], "does not exist"),
+    }
+
+
+@pytest.mark.parametrize("case", ["missing", "not an image", "1 pixel", "bad homography", "missing homography",
+                                  "bad parameter", "unknown parameter", "sigma", "unwritable json"])
+def test_bad_input_one_line_error_no_traceback(tmp_path, case):
+    argv, needle = _bad_inputs(tmp_path)[case]
+    out = tmp_path / "out.json"
+    rc, stdout, stderr = run_cli(*argv, *(["--json", out] if "--json" not in map(str, argv) else []))
+    assert rc != 0
+    assert "Traceback" not in stderr
+    lines = [ln for ln in stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("siftrtl: error:") and needle in lines[0], stderr
+    assert not out.exists()
+    assert not list(tmp_path.glob(".out.json*"))  # no temporary left behind
+
+
+def test_match_with_homography(tmp_path):
+    import cv2
+    a = cv2.imread(str(SAMPLE), 0)
+    M = cv2.getRotationMatrix2D((160, 120), 30, 1.0)
+    b = cv2.warpAffine(a, M, (320, 240))
+    pa, pb, hp = tmp_path / "a.png", tmp_path / "b.png", tmp_path / "h.txt"
+    cv2.imwrite(str(pa), a)
+    cv2.imwrite(str(pb), b)
+    np.savetxt(hp, np.vstack([M, [0, 0, 1]]))
+    out, png = tmp_path / "m.json", tmp_path / "m.png"
+    assert main(["match", str(pa), str(pb), "--homography", str(hp), "--json", str(out), "--plot", str(png)]) == 0
+    rep = json.loads(out.read_text())
+    assert {"features_a", "features_b", "matches", "correct", "correct_rate", "pairs"} <= set(rep)
+    assert rep["matches"] == len(rep["pairs"]) > 10
+    assert rep["correct_rate"] > 0.8
+    assert png.exists()
