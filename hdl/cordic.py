@@ -1,0 +1,203 @@
+"""Vectoring-mode CORDIC: gradient (dx, dy) to magnitude and 36-bin orientation (IV-C2, Fig. 7; III-C eq. 8-9).
+
+Bit-exact implementation of :func:`golden.orimag.cordic`. Like the paper's module (and Tiliqua's
+``dsp/cordic.py``) it is a small non-pipelined FSM: one barrel shifter and one adder/subtractor are
+shared by ``x`` and ``y``, and a second adder accumulates the angle ``z``. The paper names the cost
+"two operations for the orientation and four for the gradient magnitude" per iteration; here the four
+magnitude operations (two shifts, two additions) get one cycle each and the two angle operations (table
+look-up, accumulate) ride along, because every step depends on the one before (the paper's "limited by
+the data dependency").
+
+Schedule (``n = cfg.cordic_iterations``)::
+
+    LOAD     accept (dx, dy); quadrant pre-rotation: x, y = +-dx << f, +-dy << f; z = 0 or half a turn
+    SHIFT_X  tx <= x >> i             (arithmetic; atan_i looked up into a register)
+    SHIFT_Y  ty <= y >> i
+    ADD_X    x  <= x +- ty;  z <= z +- atan_i      (sign chosen by y >= 0, y still the old value)
+    ADD_Y    y  <= y -+ tx;  i += 1, back to SHIFT_X; after the last iteration also load the output
+             register (mag = sat(x >> f), ori = round(z) mod bins) and go to LOAD
+
+so ``cycles_per_pixel = 1 + 4 n`` (21 for the paper's 5 iterations, the paper's figure). Latency: the
+result is valid on ``o`` 21 cycles after the cycle in which the input transfer happened; a new input is
+accepted in the cycle after the output register was loaded, so back-to-back pixels cost exactly 21 cycles.
+Back-pressure: the FSM waits in the last ADD_Y while the previous result has not been taken.
+
+Fixed point: ``x``, ``y`` are ``signed(cordic_int_bits + cordic_frac_bits)`` (11.8 = 19 bits, the
+paper's format: 255*sqrt(2)*1.647 = 594 needs 10 integer bits plus sign); ``z`` is in
+``2^-ori_frac_bits`` orientation bins. The constructor checks that the worst-case vector length fits.
+The CORDIC gain is not removed (as in the golden model and the paper). The magnitude is saturated to
+``mag_bits`` on purpose; with the default 5 iterations the largest magnitude is 593 for u8 differences
+(595 for dx = dy = -256; the paper's bound is 594), far below the 10-bit limit, so saturation never
+fires and the result equals the golden model (``tests/test_hdl_cordic.py`` checks every input).
+
+An optional ``tag_shape`` adds a ``tag`` field carried unchanged from input to output, so that a shared
+module (octaves 1 and 2) can route its results and carry the frame markers.
+"""
+
+from __future__ import annotations
+
+import math
+
+from amaranth.hdl import Array, Const, Module, Mux, Signal, signed, unsigned
+from amaranth.lib import data, stream, wiring
+from amaranth.lib.wiring import In, Out
+
+__all__ = ["Cordic", "cordic_cycles_per_pixel", "cordic_in_layout", "cordic_out_layout"]
+
+
+def cordic_cycles_per_pixel(cfg) -> int:
+    """Cycles per pixel of :class:`Cordic`: one LOAD cycle plus four per iteration (21 for 5)."""
+    return 1 + 4 * cfg.cordic_iterations
+
+
+def cordic_in_layout(tag_shape=None) -> data.StructLayout:
+    """Input payload: one gradient pair (signed 9 bit, eq. 8-9) and an optional pass-through tag."""
+    fields = {"dx": signed(9), "dy": signed(9)}
+    if tag_shape is not None:
+        fields["tag"] = tag_shape
+    return data.StructLayout(fields)
+
+
+def cordic_out_layout(cfg, tag_shape=None) -> data.StructLayout:
+    """Output payload: magnitude (``mag_bits``), orientation bin (6 bits for 36 bins), optional tag."""
+    fields = {"mag": unsigned(cfg.mag_bits), "ori": unsigned((cfg.ori_bins - 1).bit_length())}
+    if tag_shape is not None:
+        fields["tag"] = tag_shape
+    return data.StructLayout(fields)
+
+
+class Cordic(wiring.Component):
+    """Non-pipelined vectoring CORDIC, ``1 + 4 * cfg.cordic_iterations`` cycles per pixel.
+
+    Ports: ``i`` (stream of :func:`cordic_in_layout`), ``o`` (stream of :func:`cordic_out_layout`).
+    Attributes: ``cycles_per_pixel`` (throughput, also the latency from input transfer to output valid).
+    """
+
+    def __init__(self, cfg, tag_shape=None):
+        n = cfg.cordic_iterations
+        f = cfg.cordic_frac_bits
+        if len(cfg.cordic_atan) != n:
+            raise ValueError(f"cfg.cordic_atan has {len(cfg.cordic_atan)} entries for {n} iterations")
+        if cfg.ori_frac_bits < 1:
+            raise ValueError("ori_frac_bits must be >= 1 (the bin rounding adds half a bin)")
+        self.cfg = cfg
+        self.tag_shape = tag_shape
+        self.cycles_per_pixel = cordic_cycles_per_pixel(cfg)
+        self.latency = self.cycles_per_pixel
+        self.xy_shape = signed(cfg.cordic_int_bits + cfg.cordic_frac_bits)
+        # Worst-case |x|, |y|: input length 256*sqrt(2) (dx = dy = -256), grown by sqrt(1 + 2^-2i) per
+        # iteration, plus one LSB of floor error per component per iteration.
+        bound = 256 * math.sqrt(2) * (1 << f)
+        for i in range(n):
+            bound = bound * math.sqrt(1 + 2.0 ** (-2 * i)) + 2
+        if bound >= 1 << (self.xy_shape.width - 1):
+            raise ValueError(f"CORDIC internal format {cfg.cordic_int_bits}.{f} cannot hold the worst-case "
+                             f"vector length {bound / (1 << f):.1f}")
+        # z spans [-sum(atan), half_turn + sum(atan)].
+        zmax = cfg.cordic_half_turn + sum(cfg.cordic_atan)
+        self.z_shape = signed(zmax.bit_length() + 1)
+        # The rounded bin q lies in [-(sum atan + half)/2^fb, (half_turn + sum atan + half)/2^fb]; sum(atan)
+        # < 0.28 turn, so one conditional +bins is the whole "mod bins".
+        fb = cfg.ori_frac_bits
+        self.q_min = (-sum(cfg.cordic_atan) + (1 << (fb - 1))) >> fb
+        self.q_max = (zmax + (1 << (fb - 1))) >> fb
+        if not (-cfg.ori_bins <= self.q_min and self.q_max < cfg.ori_bins):
+            raise ValueError("orientation accumulator range exceeds one turn")
+        super().__init__({
+            "i": In(stream.Signature(cordic_in_layout(tag_shape))),
+            "o": Out(stream.Signature(cordic_out_layout(cfg, tag_shape))),
+        })
+
+    def elaborate(self, platform):
+        cfg = self.cfg
+        n = cfg.cordic_iterations
+        f = cfg.cordic_frac_bits
+        fb = cfg.ori_frac_bits
+        m = Module()
+
+        x = Signal(self.xy_shape)
+        y = Signal(self.xy_shape)
+        z = Signal(self.z_shape)
+        tx = Signal(self.xy_shape)
+        ty = Signal(self.xy_shape)
+        it = Signal(range(n))
+        atan_shape = unsigned(max(max(cfg.cordic_atan), 1).bit_length())
+        atan_rom = Array(Const(a, atan_shape) for a in cfg.cordic_atan)   # the config's table, never recomputed
+        atan = Signal(atan_shape)
+        tag = Signal(self.tag_shape) if self.tag_shape is not None else None
+
+        # y >= 0 rotates clockwise (x grows by y >> i, angle accumulates +atan_i). y is only written in
+        # ADD_Y, so its sign is still the pre-iteration one in every state of the iteration.
+        up = ~y[-1]
+
+        # One shared barrel shifter (arithmetic: >> on a signed value sign-extends) ...
+        sh_in = Signal(self.xy_shape)
+        sh_out = Signal(self.xy_shape)
+        m.d.comb += sh_out.eq(sh_in >> it)
+        # ... and one shared adder/subtractor for x and y.
+        add_a = Signal(self.xy_shape)
+        add_b = Signal(self.xy_shape)
+        add_sub = Signal()
+        add_out = Signal(self.xy_shape)
+        m.d.comb += add_out.eq(Mux(add_sub, add_a - add_b, add_a + add_b))
+
+        # Output stage: magnitude saturated on purpose, bin rounded to nearest and wrapped once.
+        mag_max = (1 << cfg.mag_bits) - 1
+        mag_full = Signal(unsigned(self.xy_shape.width - f))
+        m.d.comb += mag_full.eq((x >> f).as_unsigned())   # x >= 0 after the pre-rotation, and never shrinks
+        q = Signal(signed(self.z_shape.width + 1))
+        m.d.comb += q.eq((z + (1 << (fb - 1))) >> fb)
+        ori = Signal(self.o.payload.ori.shape())
+        m.d.comb += ori.eq(Mux(q < 0, q + cfg.ori_bins, q))
+
+        # The result stays on o until taken.
+        with m.If(self.o.ready):
+            m.d.sync += self.o.valid.eq(0)
+
+        with m.FSM():
+            with m.State("LOAD"):
+                m.d.comb += self.i.ready.eq(1)
+                with m.If(self.i.valid):
+                    dx = self.i.payload.dx
+                    dy = self.i.payload.dy
+                    neg = dx < 0
+                    # Quadrant pre-rotation by half a turn brings the vector into x >= 0.
+                    m.d.sync += [
+                        x.eq(Mux(neg, -dx, dx) << f),
+                        y.eq(Mux(neg, -dy, dy) << f),
+                        z.eq(Mux(neg, cfg.cordic_half_turn, 0)),
+                        it.eq(0),
+                    ]
+                    if tag is not None:
+                        m.d.sync += tag.eq(self.i.payload.tag)
+                    m.next = "SHIFT_X"
+            with m.State("SHIFT_X"):
+                m.d.comb += sh_in.eq(x)
+                m.d.sync += [tx.eq(sh_out), atan.eq(atan_rom[it])]
+                m.next = "SHIFT_Y"
+            with m.State("SHIFT_Y"):
+                m.d.comb += sh_in.eq(y)
+                m.d.sync += ty.eq(sh_out)
+                m.next = "ADD_X"
+            with m.State("ADD_X"):
+                m.d.comb += [add_a.eq(x), add_b.eq(ty), add_sub.eq(~up)]
+                m.d.sync += [x.eq(add_out), z.eq(Mux(up, z + atan, z - atan))]
+                m.next = "ADD_Y"
+            with m.State("ADD_Y"):
+                m.d.comb += [add_a.eq(y), add_b.eq(tx), add_sub.eq(up)]
+                with m.If(it == n - 1):
+                    # x and z are final; wait here while the previous result has not been taken.
+                    with m.If(~self.o.valid | self.o.ready):
+                        m.d.sync += [
+                            y.eq(add_out),
+                            self.o.valid.eq(1),
+                            self.o.payload.mag.eq(Mux(mag_full > mag_max, mag_max, mag_full)),
+                            self.o.payload.ori.eq(ori),
+                        ]
+                        if tag is not None:
+                            m.d.sync += self.o.payload.tag.eq(tag)
+                        m.next = "LOAD"
+                with m.Else():
+                    m.d.sync += [y.eq(add_out), it.eq(it + 1)]
+                    m.next = "SHIFT_X"
+        return m

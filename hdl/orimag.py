@@ -1,0 +1,327 @@
+"""OriMag block: gradients (III-C eq. 8-9) and CORDIC magnitude/orientation per octave (IV-C2, Fig. 7).
+
+Bit-exact implementation of :func:`golden.orimag.orimag_pyramid`: one stream in per octave (the
+Gaussian image ``G[orimag_scale]`` of that octave, configuration 12 of Fig. 2), one stream out per
+octave (the paper's FIFOs A/B/C: magnitude, orientation bin and the frame markers).
+
+Per octave a :class:`Gradient` stage (two 8-bit line buffers in one ``lib.memory.Memory``) feeds a
+:class:`~hdl.cordic.Cordic`. As in the paper there are two CORDIC modules: ``cordic0`` serves octave 0
+alone, ``cordic1`` is shared by octaves 1 .. octaves-1 through a round-robin arbiter (a pending request is
+locked until it is taken, so the payload seen by the CORDIC never changes under ``valid``; every octave is
+served within ``octaves - 1`` grants, so none starves). Results of the shared module carry the octave
+index in their tag and are routed to their output; a stalled output holds the shared module
+(head-of-line blocking, bounded by that output's FIFO draining), it does not lose or reorder data.
+
+Throughput: 1 pixel per ``Cordic.cycles_per_pixel`` (21) cycles per CORDIC module; see
+:func:`orimag_budget` for the per-frame budget at ``cfg.orimag_hz`` (the paper's Table I reasoning).
+Single clock domain ``sync``; the top level renames it to ``orimag`` and adds the clock-crossing FIFOs.
+"""
+
+from __future__ import annotations
+
+from amaranth.hdl import Module, Mux, Signal, signed, unsigned
+from amaranth.lib import data, stream, wiring
+from amaranth.lib.memory import Memory
+from amaranth.lib.wiring import In, Out
+
+from .cordic import Cordic, cordic_cycles_per_pixel
+from .layouts import orimag_layout, pixel_layout, pixel_stream
+
+__all__ = ["Gradient", "OriMag", "gradient_layout", "orimag_budget", "CORDIC_OPS_PER_ITERATION"]
+
+#: The paper's operation count per CORDIC iteration: 2 for the orientation, 4 for the magnitude (IV-C2).
+CORDIC_OPS_PER_ITERATION = 6
+
+
+def gradient_layout() -> data.StructLayout:
+    """One gradient word: ``dx``, ``dy`` (signed 9 bit, u8 - u8) and the image markers."""
+    return pixel_layout(data.StructLayout({"dx": signed(9), "dy": signed(9)}))
+
+
+class Gradient(wiring.Component):
+    """Eq. 8-9 on a ``width`` x ``height`` raster stream: ``dx = G(x+1,y) - G(x-1,y)``, ``dy = G(x,y+1) - G(x,y-1)``.
+
+    Zero on the outermost ring (golden :func:`golden.orimag.gradients`). One ``Memory`` of ``width`` words
+    of 2 x 8 bits holds the two previous rows (word x = (G(x, r-1), G(x, r-2)) while row r streams in),
+    read synchronously. The result for pixel ``(x, y)`` is ready when input ``(x+1, y+1)`` arrives: the
+    stage lags one row and one pixel. After the last input pixel of a frame it emits the remaining
+    ``width + 1`` results (all on the border, so zero) by itself, with the input held off, then waits for
+    the next ``first``; so frames back to back cannot mix. The position is kept by counters: a pixel with
+    ``first`` always restarts the frame at (0, 0), and pixels before the first ``first`` after reset
+    are dropped (``eol``/``last`` of the input are not needed).
+
+    Pipeline: input transfer (memory read issued) -> stage B (read data, pixel) -> output register.
+    Everything advances together when the output register is free or being emptied, so there is no
+    skid buffer; the throughput is one pixel per cycle and ``i.ready`` follows ``o.ready``
+    combinationally. Latency: 2 cycles from the input transfer of (x+1, y+1) to ``o.valid`` of (x, y).
+    """
+
+    def __init__(self, width: int, height: int):
+        if width < 3 or height < 3:
+            raise ValueError(f"gradient stage needs at least 3x3 pixels, got {width}x{height}")
+        self.width = width
+        self.height = height
+        self.memory_bits = width * 16
+        super().__init__({
+            "i": In(pixel_stream(unsigned(8))),
+            "o": Out(stream.Signature(gradient_layout())),
+        })
+
+    def elaborate(self, platform):
+        w, h = self.width, self.height
+        m = Module()
+
+        m.submodules.rows = rows = Memory(shape=data.ArrayLayout(unsigned(8), 2), depth=w, init=[])
+        rd = rows.read_port(domain="sync")
+        wr = rows.write_port(domain="sync")
+
+        # Position of the next pixel to enter stage B. Rows h and h+1 are the virtual flush positions.
+        nx = Signal(range(w))
+        ny = Signal(range(h + 2))
+        running = Signal()      # a frame is in progress (real input or flush)
+        flushing = Signal()     # past the last real pixel: positions (0..w-1, h) and (0, h+1)
+
+        # Stage B.
+        b_valid = Signal()
+        b_x = Signal(range(w))
+        b_y = Signal(range(h + 2))
+        b_pix = Signal(unsigned(8))
+
+        # Column history: mid rows of columns x_b-1, x_b-2 and dy of column x_b-1.
+        mid1 = Signal(unsigned(8))
+        mid2 = Signal(unsigned(8))
+        dyc1 = Signal(signed(9))
+
+        adv = Signal()
+        m.d.comb += adv.eq(~self.o.valid | self.o.ready)
+        with m.If(self.o.ready):
+            m.d.sync += self.o.valid.eq(0)
+
+        # --- input side: a real pixel, or a virtual one while flushing ---
+        take = Signal()          # a pixel enters stage B this cycle
+        pos_x = Signal(range(w))
+        pos_y = Signal(range(h + 2))
+        first_in = self.i.payload.first
+        m.d.comb += self.i.ready.eq(adv & ~flushing)
+        with m.If(flushing):
+            m.d.comb += [take.eq(adv), pos_x.eq(nx), pos_y.eq(ny)]
+        with m.Elif(self.i.valid & self.i.ready):
+            # Resynchronise on first; without a frame in progress, drop everything else.
+            m.d.comb += [
+                take.eq(first_in | running),
+                pos_x.eq(Mux(first_in, 0, nx)),
+                pos_y.eq(Mux(first_in, 0, ny)),
+            ]
+
+        m.d.comb += [rd.addr.eq(pos_x), rd.en.eq(adv)]
+        with m.If(adv):
+            m.d.sync += b_valid.eq(take)
+        with m.If(take):
+            m.d.sync += [b_x.eq(pos_x), b_y.eq(pos_y), b_pix.eq(self.i.payload.data)]
+            last_real = (pos_x == w - 1) & (pos_y == h - 1)
+            last_virtual = (pos_x == 0) & (pos_y == h + 1)
+            with m.If(pos_x == w - 1):
+                m.d.sync += [nx.eq(0), ny.eq(pos_y + 1)]
+            with m.Else():
+                m.d.sync += [nx.eq(pos_x + 1), ny.eq(pos_y)]
+            with m.If(last_real):
+                m.d.sync += flushing.eq(1)
+            with m.If(last_virtual):
+                m.d.sync += [flushing.eq(0), running.eq(0)]
+            with m.Else():
+                m.d.sync += running.eq(1)
+
+        # --- stage B -> output register ---
+        top = rd.data[1]         # G(x_b, y_b - 2)
+        mid = rd.data[0]         # G(x_b, y_b - 1)
+        dy_col = Signal(signed(9))
+        m.d.comb += dy_col.eq(b_pix - top)
+        # Output pixel (x_b - 1, y_b - 1), or (w - 1, y_b - 2) when x_b = 0.
+        produces = (b_y >= 2) | ((b_y == 1) & (b_x >= 1))
+        border = (b_x <= 1) | (b_y == 1) | (b_y >= h)
+        with m.If(adv & b_valid):
+            m.d.sync += [mid1.eq(mid), mid2.eq(mid1), dyc1.eq(dy_col)]
+            # Shift the rows down; writes go to x_b while the next read is at x_b + 1 or 0 (w >= 3).
+            m.d.comb += [wr.addr.eq(b_x), wr.data[0].eq(b_pix), wr.data[1].eq(mid), wr.en.eq(b_y < h)]
+            with m.If(produces):
+                m.d.sync += [
+                    self.o.valid.eq(1),
+                    self.o.payload.data.dx.eq(Mux(border, 0, mid - mid2)),
+                    self.o.payload.data.dy.eq(Mux(border, 0, dyc1)),
+                    self.o.payload.first.eq((b_x == 1) & (b_y == 1)),
+                    self.o.payload.eol.eq(b_x == 0),
+                    self.o.payload.last.eq((b_x == 0) & (b_y == h + 1)),
+                ]
+        return m
+
+
+class _RoundRobin(wiring.Component):
+    """Round-robin merge of ``k`` gradient streams into one CORDIC input, tagging each word with its source.
+
+    The grant is locked while the CORDIC has not taken the offered word (stream rule: payload stable
+    under ``valid``). After serving source ``s`` the search starts at ``s + 1``, so a waiting source is
+    served within ``k`` transfers.
+    """
+
+    def __init__(self, k: int, tag_layout):
+        self.k = k
+        self.tag_layout = tag_layout
+        super().__init__({
+            "i": In(stream.Signature(gradient_layout())).array(k),
+            "o": Out(stream.Signature(data.StructLayout({"dx": signed(9), "dy": signed(9), "tag": tag_layout}))),
+        })
+
+    def elaborate(self, platform):
+        k = self.k
+        m = Module()
+        last = Signal(range(k), init=k - 1)   # source served last
+        locked = Signal()
+        lock_sel = Signal(range(k))
+        sel = Signal(range(k))
+        any_valid = Signal()
+
+        # Free choice: first valid source after `last`, in circular order.
+        free_sel = Signal(range(k))
+        for ptr in range(k):
+            with m.If(last == ptr):
+                order = [(ptr + 1 + j) % k for j in range(k)]
+                for s in reversed(order):        # the earliest in `order` wins: it is assigned last
+                    with m.If(self.i[s].valid):
+                        m.d.comb += free_sel.eq(s)
+        m.d.comb += sel.eq(Mux(locked, lock_sel, free_sel))
+        for s in range(k):
+            with m.If(sel == s):
+                src = self.i[s]
+                m.d.comb += [
+                    any_valid.eq(src.valid),
+                    self.o.payload.dx.eq(src.payload.data.dx),
+                    self.o.payload.dy.eq(src.payload.data.dy),
+                    self.o.payload.tag.src.eq(s),
+                    self.o.payload.tag.first.eq(src.payload.first),
+                    self.o.payload.tag.eol.eq(src.payload.eol),
+                    self.o.payload.tag.last.eq(src.payload.last),
+                    src.ready.eq(self.o.ready),
+                ]
+        m.d.comb += self.o.valid.eq(any_valid)
+        with m.If(self.o.valid & self.o.ready):
+            m.d.sync += [locked.eq(0), last.eq(sel)]
+        with m.Elif(self.o.valid):
+            m.d.sync += [locked.eq(1), lock_sel.eq(sel)]
+        return m
+
+
+def _tag_layout(sources: int) -> data.StructLayout:
+    return data.StructLayout({"first": 1, "eol": 1, "last": 1, "src": unsigned(max(sources - 1, 1).bit_length())})
+
+
+class OriMag(wiring.Component):
+    """The OriMag block (Fig. 7): per octave gradients -> CORDIC -> (mag, ori) stream.
+
+    ``i[n]``: the octave-n Gaussian image ``G[orimag_scale]`` (``cfg.octave_size(n)``), raster order with
+    markers. ``o[n]``: :func:`hdl.layouts.orimag_layout` words in the same order and with the same markers.
+    Latency (idle block, octave 0): result of (x, y) leaves ``2 + cycles_per_pixel`` cycles after input
+    (x+1, y+1) (the last ``width + 1`` results of a frame after the frame's last pixel).
+    Memory: ``16 * width`` bits of line buffer per octave (8960 bits for 320x240, 3 octaves).
+    """
+
+    def __init__(self, cfg):
+        self.cfg = cfg
+        self.sizes = [cfg.octave_size(n) for n in range(cfg.octaves)]
+        self.cycles_per_pixel = cordic_cycles_per_pixel(cfg)
+        self.memory_bits = sum(16 * w for w, _ in self.sizes)
+        super().__init__({
+            "i": In(pixel_stream(unsigned(8))).array(cfg.octaves),
+            "o": Out(stream.Signature(orimag_layout(cfg))).array(cfg.octaves),
+        })
+
+    def elaborate(self, platform):
+        cfg = self.cfg
+        m = Module()
+        grads = []
+        for n, (w, h) in enumerate(self.sizes):
+            g = Gradient(w, h)
+            m.submodules[f"grad{n}"] = g
+            wiring.connect(m, wiring.flipped(self.i[n]), g.i)
+            grads.append(g)
+
+        # cordic0: octave 0 alone; markers ride in the tag.
+        tag0 = data.StructLayout({"first": 1, "eol": 1, "last": 1})
+        m.submodules.cordic0 = c0 = Cordic(cfg, tag_shape=tag0)
+        g0 = grads[0]
+        m.d.comb += [
+            c0.i.valid.eq(g0.o.valid),
+            c0.i.payload.dx.eq(g0.o.payload.data.dx),
+            c0.i.payload.dy.eq(g0.o.payload.data.dy),
+            c0.i.payload.tag.first.eq(g0.o.payload.first),
+            c0.i.payload.tag.eol.eq(g0.o.payload.eol),
+            c0.i.payload.tag.last.eq(g0.o.payload.last),
+            g0.o.ready.eq(c0.i.ready),
+        ]
+        self._drive_output(m, c0.o, self.o[0], c0.o.valid)
+        m.d.comb += c0.o.ready.eq(self.o[0].ready)
+
+        if cfg.octaves > 1:
+            k = cfg.octaves - 1
+            tag = _tag_layout(k)
+            m.submodules.arbiter = arb = _RoundRobin(k, tag)
+            for s in range(k):
+                wiring.connect(m, grads[1 + s].o, arb.i[s])
+            m.submodules.cordic1 = c1 = Cordic(cfg, tag_shape=tag)
+            wiring.connect(m, arb.o, c1.i)
+            # Route each result to its octave.
+            for s in range(k):
+                mine = c1.o.payload.tag.src == s
+                self._drive_output(m, c1.o, self.o[1 + s], c1.o.valid & mine)
+                with m.If(mine):
+                    m.d.comb += c1.o.ready.eq(self.o[1 + s].ready)
+        return m
+
+    @staticmethod
+    def _drive_output(m, src, dst, valid):
+        m.d.comb += [
+            dst.valid.eq(valid),
+            dst.payload.data.mag.eq(src.payload.mag),
+            dst.payload.data.ori.eq(src.payload.ori),
+            dst.payload.first.eq(src.payload.tag.first),
+            dst.payload.eol.eq(src.payload.tag.eol),
+            dst.payload.last.eq(src.payload.tag.last),
+        ]
+
+
+def orimag_budget(cfg) -> list[dict]:
+    """Per CORDIC module: cycles needed per frame vs cycles available at ``cfg.orimag_hz`` and ``cfg.fps``.
+
+    The paper's Table I reasoning (IV-B1, IV-C2): each pixel costs ``6 * iterations`` operations (30);
+    a module does them in ``cycles_per_pixel`` (21) cycles, an achieved gain of 30/21 = 1.43 (the paper's
+    1.42x). ``required_gain`` is the operations per second of the module's octaves divided by the clock.
+
+    For 320x240, 3 octaves, 30 frames/s, 100 MHz: cordic0 needs 76800 x 21 = 1,612,800 of the 3,333,333
+    cycles of a frame (48 %), cordic1 24000 x 21 = 504,000 (15 %). The paper's block requirement of
+    "6M results/second" x 30 operations = 180M operations/s = 1.8x counts about two results per pixel
+    (3 octaves give 100,800 pixels x 30 = 3.02M pixels/s, i.e. 0.91x at 100 MHz); either way two modules
+    of 1.43x each cover it, and octave 0 alone (0.69x) fits one module, as the paper's split assumes.
+    """
+    cpp = cordic_cycles_per_pixel(cfg)
+    ops = CORDIC_OPS_PER_ITERATION * cfg.cordic_iterations
+    available = cfg.orimag_hz / cfg.fps
+    groups = [("cordic0", [0])]
+    if cfg.octaves > 1:
+        groups.append(("cordic1", list(range(1, cfg.octaves))))
+    out = []
+    for name, octs in groups:
+        pixels = sum(cfg.octave_size(n)[0] * cfg.octave_size(n)[1] for n in octs)
+        needed = pixels * cpp
+        out.append({
+            "module": name,
+            "octaves": octs,
+            "pixels_per_frame": pixels,
+            "cycles_per_pixel": cpp,
+            "cycles_needed": needed,
+            "cycles_available": available,
+            "utilisation": needed / available,
+            "ops_per_pixel": ops,
+            "achieved_gain": ops / cpp,
+            "required_gain": pixels * cfg.fps * ops / cfg.orimag_hz,
+            "fits": needed <= available,
+        })
+    return out

@@ -1,0 +1,233 @@
+"""hdl.cordic.Cordic against golden.orimag.cordic (IV-C2), bit for bit, under pysim."""
+
+from __future__ import annotations
+
+import importlib.util
+
+import numpy as np
+import pytest
+from amaranth.hdl import Module, Signal, signed, unsigned
+from amaranth.sim import Simulator
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from golden.config import DEFAULT
+from golden.orimag import cordic
+from hdl.cordic import Cordic
+from sim.pysim import run_streams
+
+
+def run_cordic(pairs, cfg=DEFAULT, runner=run_streams, **kw):
+    """Push ``(dx, dy)`` pairs through a :class:`Cordic`; returns ``(mag, ori, cycles)`` numpy arrays."""
+    dut = Cordic(cfg)
+    items = [{"dx": int(a), "dy": int(b)} for a, b in pairs]
+    got, cycles = runner(dut, {dut.i: items}, {"o": (dut.o, len(items))}, **kw)
+    mag = np.array([p["mag"] for p in got["o"]], dtype=np.int64)
+    ori = np.array([p["ori"] for p in got["o"]], dtype=np.int64)
+    return mag, ori, cycles
+
+
+def check_cordic(pairs, cfg=DEFAULT, runner=run_streams, **kw):
+    """Assert the RTL equals the golden model on ``pairs``; returns the cycle count."""
+    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    mag, ori, cycles = run_cordic(pairs, cfg, runner, **kw)
+    gm, gb = cordic(pairs[:, 0], pairs[:, 1], cfg)
+    bad = np.nonzero((mag != gm) | (ori != gb))[0]
+    if len(bad):
+        i = int(bad[0])
+        raise AssertionError(f"{len(bad)} mismatches; first: (dx, dy) = {tuple(pairs[i])}: "
+                             f"rtl (mag, ori) = ({mag[i]}, {ori[i]}), golden ({gm[i]}, {gb[i]})")
+    return cycles
+
+
+def all_gradient_pairs(lo=-255, hi=255):
+    """Every (dx, dy) with both in [lo, hi] (511^2 = 261121 pairs for u8 differences)."""
+    v = np.arange(lo, hi + 1)
+    dx, dy = np.meshgrid(v, v, indexing="ij")
+    return np.stack([dx.ravel(), dy.ravel()], axis=1)
+
+
+def backend_runner(backend: str, clock_hz: float = 100e6):
+    """A :func:`sim.pysim.run_streams`-shaped runner over ``sim.backends.simulate`` (``"verilator"``/``"pysim"``).
+
+    Only for components whose streams are named ``i`` and ``o`` (the CORDIC).
+    """
+    def run(dut, inputs, outputs, **kw):
+        from sim.backends import simulate
+        (items,), ((name, (_, count)),) = inputs.values(), outputs.items()
+        res = simulate(dut, {"i": items}, {"o": count}, clocks={"sync": clock_hz}, backend=backend, **kw)
+        assert res.complete, res.stop_reason
+        return {name: res.unpack("o")}, res.cycles["sync"]
+    return run
+
+
+def check_cordic_exhaustive(runner, cfg=DEFAULT, chunk=None, **kw):
+    """The exhaustive check: every dx, dy in [-255, 255] (261121 pairs) through any backend.
+
+    ``runner`` has the signature of :func:`sim.pysim.run_streams` (``dut, inputs, outputs, **kw``), e.g.
+    ``run_streams`` itself (about 15 min of pysim) or ``backend_runner("verilator")`` (about 15 s).
+    ``chunk`` splits the pairs into several runs (a fresh DUT each) if the backend prefers.
+    Returns the total cycle count (``261121 * cycles_per_pixel`` plus the pipeline fill).
+    """
+    pairs = all_gradient_pairs()
+    step = chunk or len(pairs)
+    return sum(check_cordic(pairs[s:s + step], cfg, runner, **kw) for s in range(0, len(pairs), step))
+
+
+CORNERS = sorted({
+    (0, 0),
+    # axes, both signs, small and full scale
+    *[(v, 0) for v in (1, -1, 2, -2, 128, -128, 255, -255)],
+    *[(0, v) for v in (1, -1, 2, -2, 128, -128, 255, -255)],
+    # +-255 extremes and the diagonals
+    (255, 255), (255, -255), (-255, 255), (-255, -255), (1, 1), (1, -1), (-1, 1), (-1, -1),
+    # one point inside every octant
+    (200, 50), (50, 200), (-50, 200), (-200, 50), (-200, -50), (-50, -200), (50, -200), (200, -50),
+    # quadrant boundary: x = 0 and y = 0 with either sign of the other, next to the boundary
+    (0, 7), (0, -7), (7, 0), (-7, 0), (-1, 255), (-1, -255), (1, 255), (1, -255),
+    (255, 1), (255, -1), (-255, 1), (-255, -1),
+    # signed(9) allows -256 (u8 differences never reach it; the RTL still matches)
+    (-256, -256), (-256, 255), (255, -256), (-256, 0), (0, -256),
+})
+
+
+def test_corner_cases():
+    check_cordic(CORNERS)
+
+
+def test_corner_cases_gaps_and_stalls():
+    check_cordic(CORNERS, gap=0.5, stall=0.6, seed=3)
+    # Ready 5 % of the time: the FSM often waits in its last state for the previous result to go.
+    check_cordic(CORNERS, stall=0.95, seed=4)
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.tuples(st.integers(-255, 255), st.integers(-255, 255)), min_size=1, max_size=40),
+       st.sampled_from([(0.0, 0.0), (0.3, 0.0), (0.0, 0.5), (0.4, 0.4)]), st.integers(0, 1000))
+def test_random_hypothesis(pairs, gap_stall, seed):
+    check_cordic(pairs, gap=gap_stall[0], stall=gap_stall[1], seed=seed)
+
+
+def test_random_2000_standin_for_exhaustive():
+    """Stand-in for :func:`check_cordic_exhaustive` under pysim (all 261121 pairs need Verilator)."""
+    rng = np.random.default_rng(2008)
+    check_cordic(rng.integers(-255, 256, size=(2000, 2)))
+
+
+def test_exhaustive_verilator():
+    """All 261121 (dx, dy) in [-255, 255]^2 under Verilator (about 15 s, plus a cached 10 s build)."""
+    if importlib.util.find_spec("sim.verilator") is None:
+        pytest.skip("needs the Verilator backend (sim/verilator.py)")
+    from sim.verilator import VerilatorNotFound, find_verilator
+    try:
+        find_verilator()
+    except VerilatorNotFound as e:
+        pytest.skip(f"needs the Verilator backend (sim/verilator.py): {e}")
+    cycles = check_cordic_exhaustive(backend_runner("verilator"))
+    assert cycles // 261121 == 21
+
+
+def test_internal_widths_hold_every_input():
+    """Every golden intermediate of every signed(9) input fits the RTL registers (no silent wrap)."""
+    cfg = DEFAULT
+    dut = Cordic(cfg)
+    dut._MustUse__silence = True   # built for its shapes only
+    lim = 1 << (dut.xy_shape.width - 1)
+    pairs = all_gradient_pairs(-256, 255)
+    f = cfg.cordic_frac_bits
+    x, y = pairs[:, 0] << f, pairs[:, 1] << f
+    neg = x < 0
+    x, y = np.where(neg, -x, x), np.where(neg, -y, y)
+    z = np.where(neg, cfg.cordic_half_turn, 0)
+    zlim = 1 << (dut.z_shape.width - 1)
+    for i, a in enumerate(cfg.cordic_atan):
+        for v in (x, y):
+            assert v.min() >= -lim and v.max() < lim
+        up = y >= 0
+        x, y = np.where(up, x + (y >> i), x - (y >> i)), np.where(up, y - (x >> i), y + (x >> i))
+        z = np.where(up, z + a, z - a)
+        assert z.min() >= -zlim and z.max() < zlim
+    assert x.min() >= 0 and x.max() < lim and y.min() >= -lim and y.max() < lim
+    assert (x >> f).max() <= (1 << cfg.mag_bits) - 1   # saturation never fires: 594 < 1024
+    # The paper's bound (IV-C2) is 594 = 255*sqrt(2)*1.647; the bit-exact maximum over u8 differences
+    # is 593 (floor shifts lose a little); dx = dy = -256, outside u8 differences, would give 595.
+    u8 = (np.abs(pairs) <= 255).all(axis=1)
+    assert (x[u8] >> f).max() == 593
+
+
+def test_signed_variable_shift_is_arithmetic():
+    """The shared shifter relies on ``>>`` of a signed Value by a variable amount sign-extending."""
+    m = Module()
+    a = Signal(signed(19))
+    n = Signal(unsigned(3))
+    r = Signal(signed(19))
+    m.d.comb += r.eq(a >> n)
+    sim = Simulator(m)
+    seen = []
+
+    async def tb(ctx):
+        for av in (-1, -5, -(1 << 18), 12345, -12345):
+            for nv in range(5):
+                ctx.set(a, av)
+                ctx.set(n, nv)
+                await ctx.delay(1e-9)
+                seen.append((ctx.get(r), av >> nv))
+
+    sim.add_testbench(tb)
+    sim.run()
+    assert all(g == e for g, e in seen), seen
+
+
+def _transfer_cycles(cfg, count, ready_always=True):
+    """Cycle indices of every input transfer and of every output-valid rising edge (no gaps, no stalls)."""
+    dut = Cordic(cfg)
+    sim = Simulator(dut)
+    sim.add_clock(1e-8)
+    ins, outs = [], []
+
+    async def tb(ctx):
+        ctx.set(dut.o.ready, 1)
+        ctx.set(dut.i.valid, 1)
+        ctx.set(dut.i.payload, {"dx": -100, "dy": 37})
+        cycle = 0
+        while len(outs) < count:
+            _, _, iv, ir, ov = await ctx.tick().sample(dut.i.valid, dut.i.ready, dut.o.valid)
+            if iv and ir:
+                ins.append(cycle)
+            if ov:
+                outs.append(cycle)
+            cycle += 1
+
+    sim.add_testbench(tb)
+    sim.run()
+    return ins, outs
+
+
+def test_measured_cycles_per_pixel():
+    """pysim: input transfers are exactly ``cycles_per_pixel`` apart and so is the latency (21 for 5)."""
+    cfg = DEFAULT
+    dut = Cordic(cfg)
+    dut._MustUse__silence = True
+    assert dut.cycles_per_pixel == 1 + 4 * cfg.cordic_iterations == 21
+    ins, outs = _transfer_cycles(cfg, 6)
+    assert set(np.diff(ins)) == {dut.cycles_per_pixel}
+    assert set(np.diff(outs)) == {dut.cycles_per_pixel}
+    assert outs[0] - ins[0] == dut.latency == dut.cycles_per_pixel
+    # run_streams agrees: the extra pixels cost cycles_per_pixel each.
+    rng = np.random.default_rng(1)
+    pairs = rng.integers(-255, 256, size=(40, 2))
+    c20 = check_cordic(pairs[:20])
+    c40 = check_cordic(pairs)
+    assert (c40 - c20) / 20 == dut.cycles_per_pixel
+
+
+def test_other_iteration_counts():
+    """The schedule and table follow cfg.cordic_iterations (here 3 and 7 iterations)."""
+    rng = np.random.default_rng(5)
+    pairs = np.concatenate([rng.integers(-255, 256, size=(40, 2)), np.array(CORNERS)])
+    for n in (3, 7):
+        cfg = DEFAULT.replace(cordic_iterations=n)
+        dut = Cordic(cfg)
+        dut._MustUse__silence = True
+        assert dut.cycles_per_pixel == 1 + 4 * n
+        check_cordic(pairs, cfg)
