@@ -3,15 +3,21 @@
 The inputs are exactly what the hardware hands to the processor: per octave the 10-bit magnitude
 and the 36-bin orientation images of OriMag (FIFOs A/B/C, configuration 12 of Fig. 2: one Gaussian
 image per octave, ``cfg.orimag_scale``) and the feature records of Kp (FIFO D). Everything is
-vectorised over features; the only Python loops run over the few interpolation corners.
+vectorised over features; the only Python loops run over the octaves (one OriMag image each) and
+the 8 corners of the trilinear interpolation.
 
 Choices where the paper is silent (also in README's "Design choices"):
 
-* **Region.** A 16x16 grid of samples centred on the feature's sub-pixel position in octave pixels,
-  one octave pixel apart: grid coordinates ``u, v in {-7.5, ..., 7.5}``. By default the region has
-  this fixed size in every octave (the paper's fixed-scale configuration 12). ``scale_region=True``
-  stretches the grid by ``sigma(scale_f) / sigma(orimag_scale) = 2**((scale_f - orimag_scale) /
-  intervals)``, the ratio of the feature's blur to the blur of the image OriMag used.
+* **Region.** A 16x16 grid of samples centred on the feature's sub-pixel position in octave pixels:
+  grid coordinates ``u, v in {-7.5, ..., 7.5}``, always read from the one OriMag image of the
+  feature's octave (configuration 12 of Fig. 2). By default (``scale_region=True``) the grid step is
+  ``sigma(scale_f) / sigma(orimag_scale) = 2**((scale_f - orimag_scale) / intervals)`` octave pixels
+  (0.63 to 1.59 for scales 1-3 with offsets), the ratio of the feature's blur to the blur of the
+  image OriMag used, so the region covers the same scene area whatever the scale. ``scale_region=
+  False`` is the paper's literal fixed 16x16-pixel region. Measured on the 35 pairs of
+  :mod:`sim.evaluate` (ratio 0.8), scaling is better: 65.7 % vs 62.5 % correct matches with the
+  default detector, 90.2 % vs 87.3 % with Gaussians carrying 4 fraction bits. ``spacing`` multiplies
+  the step (1 by default; 1.5-2.5 measured no better).
 * **Sampling.** Orientation is always taken at the nearest pixel (a 36-bin code cannot be
   interpolated); magnitude is bilinear (``mag_interp="bilinear"``, the default) or nearest.
 * **Border.** Samples that fall outside the octave image carry zero weight (OriMag's magnitude is
@@ -19,8 +25,8 @@ Choices where the paper is silent (also in README's "Design choices"):
   are dropped.
 * **Dominant orientation.** Histogram of 36 bins (OriMag's own bins, 10 degrees, bin b centred at
   b*10 degrees) over the unrotated 16x16 region, each sample weighted by its magnitude times a
-  Gaussian of its distance from the feature, sigma ``ori_sigma`` (grid units). The histogram is
-  circularly smoothed ``ori_smooth`` times with [1, 1, 1] / 3 (Lowe smooths it too; it makes the
+  Gaussian of its distance from the feature, sigma ``ori_sigma`` = 4 grid units (2, 3, 6 measured
+  within a point). The histogram is circularly smoothed ``ori_smooth`` = 2 times with [1, 1, 1] / 3 (Lowe smooths it too; it makes the
   peak robust to the coarse 10-degree / 5-iteration CORDIC codes). "Interpolation among the three
   highest peaks" is read as Lowe's parabola through the highest bin and its two neighbours: offset
   ``0.5 (h[k-1] - h[k+1]) / (h[k-1] - 2 h[k] + h[k+1])`` bins. One orientation per feature (the
@@ -57,7 +63,8 @@ class DescriptorParams:
     ori_smooth: int = 2         #: passes of circular [1,1,1]/3 smoothing of the 36-bin histogram
     desc_sigma: float = 8.0     #: Gaussian window of the descriptor (grid units), Lowe: half the width
     mag_interp: str = "bilinear"  #: "bilinear" or "nearest" sampling of the magnitude image
-    scale_region: bool = False  #: stretch the region with the feature's scale inside the octave
+    scale_region: bool = True   #: stretch the region with the feature's scale inside the octave
+    spacing: float = 1.0        #: grid step in octave pixels (1 = the paper's 16x16-pixel region)
     clamp: float = 0.2          #: Lowe's illumination clamp
     quant: float = 512.0        #: byte quantisation factor
 
@@ -80,9 +87,9 @@ def _grid(p: DescriptorParams):
 
 def _region_scale(feats, cfg: SiftConfig, p: DescriptorParams) -> np.ndarray:
     if not p.scale_region:
-        return np.ones(len(feats))
+        return np.full(len(feats), float(p.spacing))
     scale_f = feature_positions(feats, cfg.kp_frac_bits)[4]
-    return 2.0 ** ((scale_f - cfg.orimag_scale) / cfg.intervals)
+    return p.spacing * 2.0 ** ((scale_f - cfg.orimag_scale) / cfg.intervals)
 
 
 def _sample(mag, ori, cx, cy, theta, s, p: DescriptorParams):
@@ -160,14 +167,18 @@ def dominant_orientation(orimag, feats, cfg: SiftConfig, params: DescriptorParam
     return theta, hist
 
 
-def describe(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFAULT_PARAMS):
+def describe(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFAULT_PARAMS, angles=None):
     """``(angles_rad, desc)``: dominant orientation of each feature (float64, [0, 2 pi)) and its
-    128-byte descriptor (uint8, shape (n, 128)), in the order of ``feats``."""
+    128-byte descriptor (uint8, shape (n, 128)), in the order of ``feats``. ``angles`` (radians, one
+    per feature) skips the orientation histogram and describes at the given orientations."""
     p = params
     feats = np.asarray(feats)
     n = len(feats)
     ns, nb, nd = p.subregions, p.desc_bins, p.subregions * p.subregions * p.desc_bins
-    theta, _ = dominant_orientation(orimag, feats, cfg, p)
+    if angles is None:
+        theta, _ = dominant_orientation(orimag, feats, cfg, p)
+    else:
+        theta = np.asarray(angles, dtype=np.float64).reshape(n) % (2.0 * math.pi)
     if n == 0:
         return theta, np.zeros((0, nd), dtype=np.uint8)
     _, _, xo, yo, _ = feature_positions(feats, cfg.kp_frac_bits)

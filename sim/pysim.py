@@ -3,16 +3,24 @@
 ``frame_payloads`` turns an image into the list of pixel-stream payloads; ``run_streams`` feeds
 lists of payloads into input streams (optionally with random gaps, as a camera's blanking gives) and
 collects every transfer of the output streams, with random back-pressure if asked.
+
+``run_plan`` is the pysim backend of ``sim.backends.simulate`` (several clock domains at their true
+ratios, monitors, the same result object as the Verilator backend). It runs the event loop described in
+``sim/backends.py`` in one testbench that drives the domains' clocks itself, at exactly the femtosecond
+times ``Simulator.add_clock(1/f)`` would toggle them, so that it is the same algorithm, step for step,
+as the C++ harness of ``sim/verilator.py``: identical outputs and cycle counts by construction.
 """
 
 from __future__ import annotations
 
 import random
+import time
 
 import numpy as np
+from amaranth.hdl import Cat, ClockDomain, Elaboratable, Module
 from amaranth.sim import Simulator
 
-__all__ = ["frame_payloads", "payloads_to_image", "run_streams"]
+__all__ = ["frame_payloads", "frame_packed", "payloads_to_image", "run_streams", "run_plan"]
 
 
 def frame_payloads(img: np.ndarray) -> list[dict]:
@@ -24,6 +32,18 @@ def frame_payloads(img: np.ndarray) -> list[dict]:
             out.append({"data": int(img[y, x]), "first": int(x == 0 and y == 0), "eol": int(x == w - 1),
                         "last": int(x == w - 1 and y == h - 1)})
     return out
+
+
+def frame_packed(img: np.ndarray, shape=None) -> np.ndarray:
+    """``frame_payloads`` packed for ``pixel_layout(shape)`` as a uint64 array, without a Python loop
+    (the fast input form of ``sim.backends.simulate`` for full frames)."""
+    from hdl.layouts import pixel_layout
+    from .backends import pack_fields
+    h, w = img.shape
+    x, y = np.meshgrid(np.arange(w), np.arange(h))
+    layout = pixel_layout() if shape is None else pixel_layout(shape)
+    return pack_fields(layout, data=img.ravel(), first=((x == 0) & (y == 0)).ravel(), eol=(x == w - 1).ravel(),
+                       last=((x == w - 1) & (y == h - 1)).ravel())
 
 
 def payloads_to_image(payloads, w: int, h: int, field: str = "data", signed_bits: int | None = None):
@@ -115,3 +135,194 @@ def run_streams(dut, inputs: dict, outputs: dict, *, domain: str = "sync", perio
     else:
         sim.run()
     return got, state["cycles"]
+
+
+# ---------------------------------------------------------------------------------------------------
+# backend of sim.backends.simulate
+
+
+class _Top(Elaboratable):
+    """The component under explicit clock domains, so that the testbench can drive their clocks."""
+
+    def __init__(self, dut, domains):
+        self.dut = dut
+        self.cds = {d: ClockDomain(d) for d in domains}
+
+    def elaborate(self, platform):
+        m = Module()
+        for name, cd in self.cds.items():
+            m.domains += cd
+        m.submodules.dut = self.dut
+        return m
+
+
+def _seconds(dt_fs: int) -> float:
+    s = dt_fs / 1e15
+    assert round(s * 1e15) == dt_fs
+    return s
+
+
+def run_plan(plan, vcd: str | None = None):
+    """Run a ``sim.backends.Plan`` under pysim; returns a ``sim.backends.SimResult``."""
+    from .backends import SimResult, monitor_array, monitor_value, splitmix64
+
+    t_start = time.perf_counter()
+    doms = plan.domains
+    D = len(doms)
+    top = _Top(plan.component, [d.name for d in doms])
+    sim = Simulator(top)
+    trace = vcd is not None
+    cds = [top.cds[d.name] for d in doms]
+    period = [d.period_fs for d in doms]
+    half = [d.half_fs for d in doms]
+    gap_thr, stall_thr = plan.gap_thr, plan.stall_thr
+    reset_cycles, every, quiet, max_cycles = (plan.reset_cycles, plan.monitor_every, plan.quiet_cycles,
+                                              plan.max_cycles)
+    srcs = [dict(s=s, d=plan.domain_index(s.domain), idx=0, n=len(s.items), holding=False,
+                 rng=plan.rng_seed(i)) for i, s in enumerate(plan.inputs)]
+    snks = [dict(s=s, d=plan.domain_index(s.domain), got=[], cyc=[], done=False, idle=0, ready=0, xfer=False,
+                 count=-1 if s.count is None else s.count, rng=plan.rng_seed(len(plan.inputs) + j),
+                 mask=(1 << s.width) - 1)
+            for j, s in enumerate(plan.outputs)]
+    mons = [dict(m=m, d=plan.domain_index(m.domain), vals=[], mask=(1 << m.width) - 1) for m in plan.monitors]
+    srcs_of = [[x for x in srcs if x["d"] == i] for i in range(D)]
+    snks_of = [[x for x in snks if x["d"] == i] for i in range(D)]
+    mons_of = [[x for x in mons if x["d"] == i] for i in range(D)]
+    out = {"cycles": [0] * D, "stop": None, "t": 0, "final": {}, "sim_s": 0.0}
+
+    async def tb(ctx):
+        cyc = out["cycles"]
+        nxt = list(d.phase_fs for d in doms)
+        fall = [None] * D
+        now = 0
+
+        def update(R):
+            sigs, vals = [], []
+            for di in R:
+                in_reset = cyc[di] < reset_cycles
+                sigs.append(cds[di].rst)
+                vals.append(int(in_reset))
+                if not trace:
+                    sigs.append(cds[di].clk)
+                    vals.append(0)
+                for x in srcs_of[di]:
+                    s = x["s"]
+                    if in_reset:
+                        x["holding"] = False
+                    elif not x["holding"] and x["idx"] < x["n"]:
+                        x["rng"], r = splitmix64(x["rng"])
+                        if r >= gap_thr:
+                            x["holding"] = True
+                            sigs.append(s.payload)
+                            vals.append(int(s.items[x["idx"]]))
+                    if s.valid is not None:
+                        sigs.append(s.valid)
+                        vals.append(int(x["holding"]))
+                for x in snks_of[di]:
+                    if x["done"] or in_reset:
+                        x["ready"] = 0
+                    else:
+                        x["rng"], r = splitmix64(x["rng"])
+                        x["ready"] = int(r >= stall_thr)
+                    if x["s"].ready is not None:
+                        sigs.append(x["s"].ready)
+                        vals.append(x["ready"])
+            if sigs:
+                v, sh = 0, 0
+                for sig, val in zip(sigs, vals):
+                    v |= val << sh
+                    sh += len(sig)
+                ctx.set(Cat(*sigs), v)
+
+        update(range(D))
+        t0, c0 = time.perf_counter(), time.process_time()
+        while True:
+            t = min(nxt)
+            if trace:
+                pending = [f for f in fall if f is not None]
+                if pending and min(pending) < t:
+                    t = min(pending)
+            if t > now:
+                await ctx.delay(_seconds(t - now))
+                now = t
+            R = [i for i in range(D) if nxt[i] == t]
+            F = [i for i in range(D) if fall[i] == t]
+            for i in F:
+                fall[i] = None
+            if not R:
+                ctx.set(Cat(*[cds[i].clk for i in F]), 0)
+                continue
+            # 1. pre-edge sampling
+            for di in R:
+                for x in srcs_of[di]:
+                    s = x["s"]
+                    if x["holding"] and (s.ready is None or ctx.get(s.ready)):
+                        x["idx"] += 1
+                        x["holding"] = False
+                for x in snks_of[di]:
+                    s = x["s"]
+                    if x["ready"] and (s.valid is None or ctx.get(s.valid)):
+                        x["got"].append(ctx.get(s.payload) & x["mask"])
+                        x["cyc"].append(cyc[di] + 1)
+                        x["xfer"] = True
+                if mons_of[di] and (cyc[di] + 1) % every == 0:
+                    for x in mons_of[di]:
+                        x["vals"].append(ctx.get(x["m"].signal) & x["mask"])
+            # 2. the edge
+            if F:
+                ctx.set(Cat(*[cds[i].clk for i in F], *[cds[i].clk for i in R]),
+                        ((1 << len(R)) - 1) << len(F))
+            else:
+                ctx.set(Cat(*[cds[i].clk for i in R]), (1 << len(R)) - 1)
+            for di in R:
+                cyc[di] += 1
+                nxt[di] += period[di]
+                if trace:
+                    fall[di] = t + half[di]
+            # 3. stop check
+            drained = all(x["idx"] == x["n"] for x in srcs)
+            for di in R:
+                for x in snks_of[di]:
+                    if not x["done"]:
+                        if x["count"] >= 0:
+                            x["done"] = len(x["got"]) >= x["count"]
+                        elif drained and not x["xfer"]:
+                            x["idle"] += 1
+                            x["done"] = x["idle"] >= quiet
+                        else:
+                            x["idle"] = 0
+                    x["xfer"] = False
+            stop = None
+            if all(x["done"] for x in snks) if snks else drained:
+                stop = "done"
+            elif any(c >= max_cycles for c in cyc):
+                stop = "max_cycles"
+            if stop:
+                out["stop"], out["t"] = stop, t
+                out["final"] = {x["m"].name: monitor_value(ctx.get(x["m"].signal) & x["mask"], x["m"].shape)
+                                for x in mons}
+                break
+            # 4. post-edge update
+            update(R)
+        out["sim_s"], out["cpu_s"] = time.perf_counter() - t0, time.process_time() - c0
+
+    sim.add_testbench(tb)
+    if vcd:
+        with sim.write_vcd(vcd):
+            sim.run()
+    else:
+        sim.run()
+    return SimResult(
+        backend="pysim",
+        outputs={x["s"].name: x["got"] for x in snks},
+        transfer_cycles={x["s"].name: np.array(x["cyc"], dtype=np.int64) for x in snks},
+        cycles={d.name: c for d, c in zip(doms, out["cycles"])},
+        monitors={x["m"].name: monitor_array(x["vals"], x["m"].shape) for x in mons},
+        monitor_final=out["final"],
+        stop_reason=out["stop"],
+        time_fs=out["t"],
+        wall_s=time.perf_counter() - t_start,
+        sim_s=out["sim_s"],
+        cpu_s=out["cpu_s"],
+        vcd=vcd,
+    )

@@ -1,0 +1,484 @@
+"""One stream-driver API over two cycle simulators: Verilator (fast, full frames) and pysim (Amaranth's).
+
+``simulate(component, inputs, outputs, clocks=...)`` feeds lists of payloads into the component's input
+streams, collects every transfer of its output streams, samples named status outputs ("monitors") and
+returns a :class:`SimResult`. Both backends run the *same* algorithm (written once in C++ in
+``sim/verilator.py``'s harness and once in Python in ``sim/pysim.py``), so for the same design and the
+same arguments they give identical outputs and identical cycle counts -- also with random gaps and
+stalls, because both draw them from the same splitmix64 generator (a property the project's acceptance
+test relies on only for ``gap=stall=0``).
+
+Example::
+
+    from sim.backends import simulate, pack_fields
+    res = simulate(Cross(), {"i": words}, {"o": len(words)},          # or {"o": None}: until quiet
+                   clocks={"a": 100e6, "b": 27e6}, port_domains={"i": "a", "o": "b", "w_level": "a"},
+                   monitors=["w_level"], backend="verilator")          # or "pysim"
+    res.outputs["o"], res.cycles, res.monitors["w_level"].max(), res.stop_reason
+
+Ports are named as in the Verilog: ``"o"``, ``"dog__0"`` for ``dog[0]`` of a port array (``"dog[0]"`` is
+accepted too). Input payloads are ints (packed bits), dicts/lists for the layout, or a uint64 numpy
+array (``pack_fields`` builds one without a Python loop). Top-level streams need real ``valid`` and
+``ready`` signals for the Verilator backend (Amaranth cannot emit ``always_ready`` constant ports).
+
+The algorithm, shared by both backends
+--------------------------------------
+*Clocks.* Every domain ``d`` in ``clocks`` runs at its frequency ``f``; its edges are placed exactly where
+``Simulator.add_clock(1/f)`` would put them, on an integer femtosecond time line: with
+``period_fs = int((1/f) * 1e15)``, ``half = period_fs // 2`` and ``phase = int((1/f) / 2 * 1e15)``, the k-th rising
+edge (k = 0, 1, ...) is at ``phase + 2*half*k`` fs. The simulation jumps from one event to the nearest next
+edge of any clock. Ties (two domains with a rising edge at the same femtosecond) are *simultaneous*:
+all their pre-edge values are sampled, all their clocks rise together and the design is evaluated once,
+exactly as two ``add_clock`` clocks toggling in the same pysim delta cycle. Only positive-edge domains are
+supported. Falling edges carry no logic, so they are merged into the post-edge update unless a VCD is
+written, in which case they are separate events at their true times (outputs do not change).
+
+*One rising-edge event* for the set R of domains rising at time t:
+
+1. sample pre-edge values of the streams in R: an input stream whose valid we drive and whose ready is
+   high has transferred its payload (advance to the next item); an output stream whose ready we drive and
+   whose valid is high has transferred (record the payload and the edge number); monitors of a domain in
+   R are recorded when the edge number (1-based) is a multiple of ``monitor_every``;
+2. raise the clocks of R, evaluate; ``cycles[d] += 1``;
+3. stop check (below); the monitors' final values are read here if stopping;
+4. post-edge update for R: a source that is not holding an unaccepted item presents its next item with
+   probability ``1 - gap`` (valid and payload then stay put until the item is accepted, the stream rules of
+   Amaranth's ``docs/stdlib/stream.rst``); a sink drives ready with probability ``1 - stall``; during the
+   first ``reset_cycles`` edges of a domain its reset is high and its sources/sinks are idle; evaluate.
+
+At time 0 (before any edge) every domain gets step 4. A sink with an expected count stops accepting
+(ready low) once it has its count; a sink with count ``None`` is done when every input is drained and it
+has seen ``quiet_cycles`` edges of its domain without a transfer. The run stops (``stop_reason="done"``)
+when every sink is done (with no sinks: when the inputs are drained), or (``"max_cycles"``) when any
+domain reaches ``max_cycles`` edges.
+
+*Reset.* By default (``reset_cycles=0``) no reset is asserted in either backend: Amaranth's ``init``
+values are the power-up state in pysim and in the emitted Verilog alike.
+
+*Random gaps/stalls.* Stream i (inputs first, then outputs, in dict order) owns a splitmix64 state seeded
+from ``seed`` and i; a draw ``r`` idles the source (stalls the sink) when ``r < int(p * 2**64)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+import time
+from typing import Any
+
+import numpy as np
+from amaranth.hdl import Const, Shape, ShapeCastable, Value, unsigned
+from amaranth.lib import data
+
+__all__ = ["simulate", "SimResult", "bench", "pack", "unpack", "pack_fields", "unpack_fields", "BACKENDS"]
+
+BACKENDS = ("verilator", "pysim")
+MASK64 = (1 << 64) - 1
+
+
+# ---------------------------------------------------------------------------------------------------
+# payload packing
+
+
+def pack(shape, item) -> int:
+    """Packed bits of one payload: an int (masked to the width), a dict (``StructLayout``), a list
+    (``ArrayLayout``), or anything else ``shape.const`` accepts. Missing dict fields are 0."""
+    if isinstance(item, (int, np.integer)):
+        return int(item) & ((1 << _width(shape)) - 1)
+    if isinstance(shape, data.ArrayLayout) and isinstance(item, (list, tuple)):
+        w = _width(shape.elem_shape)
+        v = 0
+        for i, x in enumerate(item):
+            v |= pack(shape.elem_shape, x) << (i * w)
+        return v
+    if isinstance(shape, data.StructLayout) and isinstance(item, dict):
+        v = 0
+        for name, x in item.items():
+            f = shape[name]
+            v |= pack(f.shape, x) << f.offset
+        return v
+    if isinstance(shape, ShapeCastable):
+        return Const.cast(shape.const(item)).value
+    raise TypeError(f"cannot pack {item!r} into a payload of shape {shape!r}")
+
+
+def pack_fields(layout, **fields) -> np.ndarray:
+    """Vectorised ``pack`` of a ``StructLayout`` payload of at most 64 bits: one array (or scalar) per
+    top-level field, e.g. ``pack_fields(pixel_layout(), data=img.ravel(), first=f, eol=e, last=l)``;
+    returns a uint64 array, which ``simulate`` takes as an input list as is."""
+    if _width(layout) > 64:
+        raise ValueError("pack_fields handles payloads of up to 64 bits; use pack() per item above")
+    n = max((np.size(v) for v in fields.values()), default=0)
+    out = np.zeros(n, dtype=np.uint64)
+    for name, v in fields.items():
+        f = layout[name]
+        a = np.broadcast_to(np.asarray(v), (n,)).astype(np.int64).astype(np.uint64)
+        out |= (a & np.uint64((1 << f.width) - 1)) << np.uint64(f.offset)
+    return out
+
+
+def unpack_fields(layout, values) -> dict:
+    """Vectorised ``unpack`` of payloads of at most 64 bits: ``{field: int64 array}`` per top-level field
+    of a ``StructLayout`` (signed fields decoded; nested layouts come back as their raw bits)."""
+    a = np.asarray(values, dtype=np.uint64)
+    out = {}
+    for name, f in layout:
+        v = ((a >> np.uint64(f.offset)) & np.uint64((1 << f.width) - 1)).astype(np.int64)
+        sh = f.shape if not isinstance(f.shape, data.Layout) else unsigned(f.width)
+        if Shape.cast(sh).signed:
+            v = np.where(v >> (f.width - 1) & 1, v - (1 << f.width), v)
+        out[name] = v
+    return out
+
+
+def unpack(shape, bits: int):
+    """A payload int back to Python: dict for a ``StructLayout``, list for an ``ArrayLayout``, int else
+    (two's complement decoded for signed shapes)."""
+    if isinstance(shape, data.ArrayLayout):
+        w = _width(shape.elem_shape)
+        return [unpack(shape.elem_shape, (bits >> (i * w)) & ((1 << w) - 1)) for i in range(shape.length)]
+    if isinstance(shape, data.Layout):
+        return {name: unpack(f.shape, (bits >> f.offset) & ((1 << f.width) - 1)) for name, f in shape}
+    sh = Shape.cast(shape)
+    if sh.signed and bits >> (sh.width - 1) & 1:
+        return bits - (1 << sh.width)
+    return int(bits)
+
+
+def _width(shape) -> int:
+    return Shape.cast(shape).width
+
+
+# ---------------------------------------------------------------------------------------------------
+# the run plan: everything both backends need, resolved once
+
+
+@dataclasses.dataclass
+class Stream:
+    name: str           # flattened port name, as in the Verilog ("dog__0")
+    direction: str      # "in" (we drive valid/payload) or "out" (we drive ready)
+    domain: str
+    shape: Any          # payload shape (layout) for unpack
+    width: int
+    payload: Value | None
+    valid: Value | None
+    ready: Value | None
+    items: list | None = None      # inputs: packed ints
+    count: int | None = None       # outputs: expected count (None = until quiet)
+
+
+@dataclasses.dataclass
+class Monitor:
+    name: str
+    domain: str
+    shape: Any
+    width: int
+    signal: Value
+
+
+@dataclasses.dataclass
+class Domain:
+    name: str
+    freq: float
+    phase_fs: int
+    half_fs: int
+
+    @property
+    def period_fs(self) -> int:
+        return 2 * self.half_fs
+
+
+@dataclasses.dataclass
+class Plan:
+    component: Any
+    domains: list[Domain]
+    inputs: list[Stream]
+    outputs: list[Stream]
+    monitors: list[Monitor]
+    gap_thr: int
+    stall_thr: int
+    seed: int
+    max_cycles: int
+    quiet_cycles: int
+    reset_cycles: int
+    monitor_every: int
+
+    def domain_index(self, name: str) -> int:
+        return [d.name for d in self.domains].index(name)
+
+    def rng_seed(self, index: int) -> int:
+        return (self.seed * 0x9E3779B97F4A7C15 + (index + 1) * 0xD1B54A32D192ED03) & MASK64
+
+
+def splitmix64(state: int) -> tuple[int, int]:
+    """(new state, output); the C++ harness has the same function."""
+    state = (state + 0x9E3779B97F4A7C15) & MASK64
+    z = state
+    z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & MASK64
+    z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & MASK64
+    return state, z ^ (z >> 31)
+
+
+def clock_edges(freq: float) -> tuple[int, int]:
+    """(phase_fs, half_fs) exactly as ``Simulator.add_clock(1/freq)`` computes them."""
+    period = 1 / freq
+    return int(period / 2 * 1e15), int(period * 1e15) // 2
+
+
+def _prob_thr(p: float) -> int:
+    if not 0.0 <= p <= 1.0:
+        raise ValueError(f"probability {p} outside [0, 1]")
+    return min(int(p * 2.0 ** 64), MASK64)
+
+
+def norm_name(path) -> str:
+    """``"dog[0]"``, ``"dog.0"``, ``("dog", 0)`` and ``"dog__0"`` all name the port ``dog__0``."""
+    if isinstance(path, tuple):
+        return "__".join(str(p) for p in path)
+    return re.sub(r"\[(\w+)\]", r"__\1", str(path)).replace(".", "__")
+
+
+def flat_members(component) -> dict:
+    """``{flat name: (flow, value)}`` of the component's signature, names as Amaranth's Verilog has them."""
+    out = {}
+    for path, member, value in component.signature.flatten(component):
+        out["__".join(str(p) for p in path)] = (member.flow.name if hasattr(member.flow, "name")
+                                                else str(member.flow), value)
+    return out
+
+
+def make_plan(component, inputs, outputs, *, clocks, port_domains=None, monitors=None, gap=0.0,
+              stall=0.0, seed=0, max_cycles=10_000_000, quiet_cycles=100, reset_cycles=0,
+              monitor_every=1) -> Plan:
+    if not clocks:
+        raise ValueError("clocks: give {domain: frequency_hz} for every domain the design uses")
+    port_domains = {norm_name(k): v for k, v in (port_domains or {}).items()}
+    default_domain = "sync" if "sync" in clocks else next(iter(clocks))
+    domains = [Domain(name, float(f), *clock_edges(float(f))) for name, f in clocks.items()]
+    for d in domains:
+        if d.half_fs <= 0:
+            raise ValueError(f"clock {d.name!r}: frequency {d.freq} too high for a femtosecond time line")
+    members = flat_members(component)
+
+    def dom(name):
+        d = port_domains.get(name, default_domain)
+        if d not in clocks:
+            raise ValueError(f"port {name!r} is in domain {d!r}, which is not in clocks {list(clocks)}")
+        return d
+
+    def stream(path, direction):
+        name = norm_name(path)
+        if name + "__payload" not in members:
+            raise KeyError(f"{type(component).__name__} has no stream port {name!r}; ports: "
+                           + ", ".join(sorted(members)))
+        flow, payload = members[name + "__payload"]
+        want = "In" if direction == "in" else "Out"
+        if flow != want:
+            raise ValueError(f"stream {name!r} is an {flow.lower()}put of the component, given as "
+                             f"{'input' if direction == 'in' else 'output'}")
+        shape = payload.shape() if hasattr(payload, "shape") else Value.cast(payload).shape()
+        pv = Value.cast(payload)
+        def handshake(key):
+            # always_valid/always_ready streams have a Const there (pysim only: Amaranth cannot emit
+            # Verilog with constant ports)
+            v = Value.cast(members[key][1]) if key in members else None
+            return None if isinstance(v, Const) else v
+        valid, ready = handshake(name + "__valid"), handshake(name + "__ready")
+        return Stream(name, direction, dom(name), shape, len(pv), pv, valid, ready)
+
+    ins = []
+    for path, items in inputs.items():
+        s = stream(path, "in")
+        if isinstance(items, np.ndarray) and items.dtype.kind in "ui" and s.width <= 64:
+            s.items = (items.astype(np.int64).astype(np.uint64) & np.uint64((1 << s.width) - 1)).reshape(-1)
+        else:
+            s.items = [pack(s.shape, it) for it in items]
+        ins.append(s)
+    outs = []
+    for path, count in outputs.items():
+        s = stream(path, "out")
+        s.count = None if count is None else int(count)
+        outs.append(s)
+    mons = []
+    for path in (monitors or []):
+        name = norm_name(path)
+        if name not in members:
+            raise KeyError(f"{type(component).__name__} has no port {name!r} to monitor")
+        flow, value = members[name]
+        shape = value.shape() if hasattr(value, "shape") else Value.cast(value).shape()
+        mons.append(Monitor(name, dom(name), shape, len(Value.cast(value)), Value.cast(value)))
+    if monitor_every < 1:
+        raise ValueError("monitor_every must be >= 1")
+    return Plan(component, domains, ins, outs, mons, _prob_thr(gap), _prob_thr(stall), int(seed),
+                int(max_cycles), int(quiet_cycles), int(reset_cycles), int(monitor_every))
+
+
+# ---------------------------------------------------------------------------------------------------
+# results
+
+
+@dataclasses.dataclass
+class SimResult:
+    """What a run produced.
+
+    ``outputs[port]``: packed payload ints of every output transfer, in order; ``transfer_cycles[port]``:
+    the (1-based) edge number of its domain at which each transfer happened; ``cycles[domain]``: rising
+    edges simulated; ``monitors[name]``: samples (numpy array, object dtype above 64 bits);
+    ``monitor_final[name]``: value after the last edge; ``stop_reason``: ``"done"`` or ``"max_cycles"``;
+    ``wall_s``: the whole run without the build; ``sim_s``: the simulation loop alone (wall clock) and
+    ``cpu_s`` its process CPU time (the fairer figure on a loaded machine); ``build_s`` and
+    ``build_cached`` (Verilator only; ``None`` for pysim).
+    """
+    backend: str
+    outputs: dict[str, list[int]]
+    transfer_cycles: dict[str, np.ndarray]
+    cycles: dict[str, int]
+    monitors: dict[str, np.ndarray]
+    monitor_final: dict[str, int]
+    stop_reason: str
+    time_fs: int
+    wall_s: float
+    sim_s: float
+    cpu_s: float | None = None
+    build_s: float | None = None
+    build_cached: bool | None = None
+    vcd: str | None = None
+    shapes: dict = dataclasses.field(default_factory=dict, repr=False)
+
+    def unpack(self, port) -> list:
+        """The payloads of output ``port`` as dicts/lists/ints by its layout."""
+        name = norm_name(port)
+        shape = self.shapes[name]
+        return [unpack(shape, v) for v in self.outputs[name]]
+
+    def fields(self, port) -> dict:
+        """``{field: int64 array}`` of output ``port`` (``StructLayout`` payloads of up to 64 bits)."""
+        return unpack_fields(self.shapes[norm_name(port)], self.array(port))
+
+    def array(self, port) -> np.ndarray:
+        """The payloads of output ``port`` as a uint64 array (payloads of up to 64 bits)."""
+        return np.array(self.outputs[norm_name(port)], dtype=np.uint64)
+
+    @property
+    def complete(self) -> bool:
+        return self.stop_reason == "done"
+
+    def cycles_per_s(self, domain=None, cpu: bool = False) -> float:
+        """Simulated edges per second of the simulation loop (all domains summed unless ``domain``),
+        per wall-clock second, or per CPU second if ``cpu``."""
+        n = self.cycles[domain] if domain else sum(self.cycles.values())
+        t = self.cpu_s if cpu else self.sim_s
+        return n / t if t else float("inf")
+
+
+def words_of(width: int) -> int:
+    return max(1, (width + 31) // 32)
+
+
+def to_words(items: list[int], width: int) -> np.ndarray:
+    """Packed ints -> (n, words) little-endian uint32 array (the harness's file format)."""
+    nw = words_of(width)
+    if width <= 64:
+        a = np.array(items, dtype=np.uint64).reshape(-1)
+        if nw == 1:
+            return a.astype(np.uint32).reshape(-1, 1)
+        return a.view(np.uint32).reshape(-1, 2)
+    buf = b"".join(int(v).to_bytes(4 * nw, "little") for v in items)
+    return np.frombuffer(buf, dtype=np.uint32).reshape(-1, nw)
+
+
+def from_words(words: np.ndarray, width: int) -> list[int]:
+    """(n, words) uint32 array -> packed ints."""
+    nw = words_of(width)
+    words = np.ascontiguousarray(words, dtype=np.uint32).reshape(-1, nw)
+    if nw == 1:
+        return words[:, 0].astype(np.int64).tolist()
+    if nw == 2:
+        return words.view(np.uint64)[:, 0].tolist()
+    raw = words.tobytes()
+    return [int.from_bytes(raw[i * 4 * nw:(i + 1) * 4 * nw], "little") for i in range(len(words))]
+
+
+def monitor_value(bits: int, shape) -> int:
+    """Raw monitor bits as an int (two's complement decoded for a signed shape)."""
+    sh = Shape.cast(shape) if not isinstance(shape, data.Layout) else Shape(shape.size)
+    if sh.signed and bits >> (sh.width - 1) & 1:
+        return bits - (1 << sh.width)
+    return int(bits)
+
+
+def monitor_array(values: list[int], shape) -> np.ndarray:
+    """Raw monitor samples as a numpy array (int64; uint64 for 64-bit unsigned; object above)."""
+    sh = Shape.cast(shape) if not isinstance(shape, data.Layout) else Shape(shape.size)
+    values = [monitor_value(v, sh) for v in values] if sh.signed else values
+    if sh.width <= 63 or (sh.signed and sh.width == 64):
+        return np.array(values, dtype=np.int64)
+    if sh.width == 64:
+        return np.array(values, dtype=np.uint64)
+    return np.array(values, dtype=object)
+
+
+# ---------------------------------------------------------------------------------------------------
+# the entry points
+
+
+def simulate(component, inputs: dict, outputs: dict, *, clocks: dict, backend: str = "verilator",
+             port_domains: dict | None = None, gap: float = 0.0, stall: float = 0.0, seed: int = 0,
+             max_cycles: int = 10_000_000, quiet_cycles: int = 100, reset_cycles: int = 0,
+             vcd: str | None = None, monitors=None, monitor_every: int = 1,
+             cache_dir: str | None = None, build_jobs: int | None = None) -> SimResult:
+    """Cycle-simulate ``component`` (a ``wiring.Component``) with stream stimulus.
+
+    ``inputs``: ``{port: [payload, ...]}``, payloads as ints (packed bits) or dicts for the layout;
+    ``outputs``: ``{port: expected count or None}``; ports named as in the Verilog (``"o"``, ``"dog__0"``;
+    ``"dog[0]"`` also works). ``clocks``: ``{domain: Hz}`` for every domain the design uses;
+    ``port_domains``: ``{port or monitor: domain}`` (default: ``"sync"`` if clocked, else the first
+    domain). ``monitors``: names of non-stream output ports to sample every ``monitor_every`` edges of
+    their domain. ``gap``/``stall``: per-cycle probability that a source idles / a sink refuses.
+    ``vcd``: write a waveform there. See the module docstring for the exact cycle semantics.
+    """
+    try:
+        plan = make_plan(component, inputs, outputs, clocks=clocks, port_domains=port_domains,
+                         monitors=monitors, gap=gap, stall=stall, seed=seed, max_cycles=max_cycles,
+                         quiet_cycles=quiet_cycles, reset_cycles=reset_cycles, monitor_every=monitor_every)
+    except Exception:
+        component._MustUse__silence = True      # a bad call, not a forgotten design: no UnusedElaboratable
+        raise
+    if backend == "verilator":
+        from . import verilator
+        res = verilator.run_plan(plan, vcd=vcd, cache_dir=cache_dir, build_jobs=build_jobs)
+    elif backend == "pysim":
+        from . import pysim
+        res = pysim.run_plan(plan, vcd=vcd)
+    else:
+        raise ValueError(f"backend {backend!r} not in {BACKENDS}")
+    res.shapes = {s.name: s.shape for s in plan.outputs}
+    return res
+
+
+def bench(component, inputs, outputs, clocks, *, backends=BACKENDS, pysim_max_cycles: int | None = None,
+          print_fn=print, **kwargs) -> dict:
+    """Run each backend once and print simulated cycles per second and the Verilator/pysim ratio.
+
+    ``pysim_max_cycles`` caps the pysim run (pysim is ~1000x slower); rates are per simulated edge
+    summed over all domains, per CPU second of the simulation loop only (not the build, not the file I/O;
+    CPU rather than wall time so that other jobs on the machine do not distort the ratio).
+    Returns ``{backend: cycles_per_s, ..., "ratio": verilator/pysim}``.
+    """
+    rates = {}
+    for be in backends:
+        kw = dict(kwargs)
+        if be == "pysim" and pysim_max_cycles is not None:
+            kw["max_cycles"] = pysim_max_cycles
+        t0 = time.perf_counter()
+        res = simulate(component, inputs, outputs, clocks=clocks, backend=be, **kw)
+        total = time.perf_counter() - t0
+        rates[be] = res.cycles_per_s(cpu=True)
+        extra = "" if res.build_s is None else f", build {res.build_s:.1f} s{' (cached)' if res.build_cached else ''}"
+        print_fn(f"{be:9s}: {sum(res.cycles.values()):>10d} cycles {dict(res.cycles)} in {res.cpu_s:.3f} CPU s "
+                 f"({res.sim_s:.3f} s wall) = {rates[be]:,.0f} cycles/CPU-s (total {total:.1f} s{extra}; "
+                 f"stop: {res.stop_reason})")
+    if "verilator" in rates and "pysim" in rates and rates["pysim"] > 0:
+        rates["ratio"] = rates["verilator"] / rates["pysim"]
+        print_fn(f"ratio verilator/pysim: {rates['ratio']:,.0f}x")
+    return rates
