@@ -37,3 +37,37 @@ def orimag_layout(cfg) -> data.StructLayout:
     """One OriMag word (the paper's FIFOs A/B/C): magnitude and orientation bin of one pixel."""
     return pixel_layout(data.StructLayout({"mag": unsigned(cfg.mag_bits),
                                            "ori": unsigned((cfg.ori_bins - 1).bit_length())}))
+
+
+def feature_layout(cfg) -> data.StructLayout:
+    """One Kp output word (the paper's FIFO D): the fields of ``golden.features.FEATURE_DTYPE``.
+
+    Widths come from ``cfg``: positions in octave pixels, offsets Q.``kp_frac_bits`` signed (an accepted
+    point has ``|off_q| < 2**(kp_frac_bits-1)``, so ``signed(kp_frac_bits)`` holds it), contrast of eq. 5
+    in Q.``kp_frac_bits`` with its worst case ``|D| * 2**frac + (3 * 2M * (2**(frac-1) - 1)) >> 3``
+    (M = dog_max - dog_min).
+    """
+    from amaranth.hdl import signed
+    frac = cfg.kp_frac_bits
+    span = cfg.dog_max - cfg.dog_min
+    dmax = max(cfg.dog_max, -cfg.dog_min)
+    cbound = (dmax << frac) + ((3 * 2 * span * ((1 << (frac - 1)) - 1)) >> 3) + 1
+    return data.StructLayout({
+        "octave": unsigned(max(1, (cfg.octaves - 1).bit_length())),
+        "scale": unsigned((cfg.dog_count - 1).bit_length()),
+        "x": unsigned((cfg.width - 1).bit_length()),
+        "y": unsigned((cfg.height - 1).bit_length()),
+        "off_x": signed(frac),
+        "off_y": signed(frac),
+        "off_s": signed(frac),
+        "contrast": signed(cbound.bit_length() + 1),
+        "moves": unsigned(max(1, cfg.max_moves.bit_length())),
+    })
+
+
+def feature_stream(cfg) -> stream.Signature:
+    """A ready/valid stream of :func:`feature_layout` words."""
+    return stream.Signature(feature_layout(cfg))
+
+
+__all__ += ["feature_layout", "feature_stream"]

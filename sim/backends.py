@@ -202,6 +202,7 @@ class Plan:
     quiet_cycles: int
     reset_cycles: int
     monitor_every: int
+    busy: Any = None               # 1-bit output port: while it reads 1, sinks with count None are not quiet
 
     def domain_index(self, name: str) -> int:
         return [d.name for d in self.domains].index(name)
@@ -249,7 +250,7 @@ def flat_members(component) -> dict:
 
 def make_plan(component, inputs, outputs, *, clocks, port_domains=None, monitors=None, gap=0.0,
               stall=0.0, seed=0, max_cycles=10_000_000, quiet_cycles=100, reset_cycles=0,
-              monitor_every=1) -> Plan:
+              monitor_every=1, busy=None) -> Plan:
     if not clocks:
         raise ValueError("clocks: give {domain: frequency_hz} for every domain the design uses")
     port_domains = {norm_name(k): v for k, v in (port_domains or {}).items()}
@@ -309,8 +310,15 @@ def make_plan(component, inputs, outputs, *, clocks, port_domains=None, monitors
         mons.append(Monitor(name, dom(name), shape, len(Value.cast(value)), Value.cast(value)))
     if monitor_every < 1:
         raise ValueError("monitor_every must be >= 1")
+    busy_mon = None
+    if busy is not None:
+        name = norm_name(busy)
+        if name not in members:
+            raise KeyError(f"{type(component).__name__} has no port {name!r} for busy")
+        value = Value.cast(members[name][1])
+        busy_mon = Monitor(name, dom(name), value.shape(), len(value), value)
     return Plan(component, domains, ins, outs, mons, _prob_thr(gap), _prob_thr(stall), int(seed),
-                int(max_cycles), int(quiet_cycles), int(reset_cycles), int(monitor_every))
+                int(max_cycles), int(quiet_cycles), int(reset_cycles), int(monitor_every), busy_mon)
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -424,7 +432,7 @@ def monitor_array(values: list[int], shape) -> np.ndarray:
 
 def simulate(component, inputs: dict, outputs: dict, *, clocks: dict, backend: str = "verilator",
              port_domains: dict | None = None, gap: float = 0.0, stall: float = 0.0, seed: int = 0,
-             max_cycles: int = 10_000_000, quiet_cycles: int = 100, reset_cycles: int = 0,
+             max_cycles: int = 10_000_000, quiet_cycles: int = 100, reset_cycles: int = 0, busy=None,
              vcd: str | None = None, monitors=None, monitor_every: int = 1,
              cache_dir: str | None = None, build_jobs: int | None = None) -> SimResult:
     """Cycle-simulate ``component`` (a ``wiring.Component``) with stream stimulus.
@@ -435,12 +443,15 @@ def simulate(component, inputs: dict, outputs: dict, *, clocks: dict, backend: s
     ``port_domains``: ``{port or monitor: domain}`` (default: ``"sync"`` if clocked, else the first
     domain). ``monitors``: names of non-stream output ports to sample every ``monitor_every`` edges of
     their domain. ``gap``/``stall``: per-cycle probability that a source idles / a sink refuses.
-    ``vcd``: write a waveform there. See the module docstring for the exact cycle semantics.
+    ``vcd``: write a waveform there. ``busy``: a 1-bit output port; a sink with count ``None`` only
+    counts quiet edges while it reads 0 (so "until quiet" can mean "until the design is idle").
+    See the module docstring for the exact cycle semantics.
     """
     try:
         plan = make_plan(component, inputs, outputs, clocks=clocks, port_domains=port_domains,
                          monitors=monitors, gap=gap, stall=stall, seed=seed, max_cycles=max_cycles,
-                         quiet_cycles=quiet_cycles, reset_cycles=reset_cycles, monitor_every=monitor_every)
+                         quiet_cycles=quiet_cycles, reset_cycles=reset_cycles, monitor_every=monitor_every,
+                         busy=busy)
     except Exception:
         component._MustUse__silence = True      # a bad call, not a forgotten design: no UnusedElaboratable
         raise

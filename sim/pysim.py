@@ -281,6 +281,8 @@ def run_plan(plan, vcd: str | None = None):
                     fall[di] = t + half[di]
             # 3. stop check
             drained = all(x["idx"] == x["n"] for x in srcs)
+            if plan.busy is not None and drained:
+                drained = not ctx.get(plan.busy.signal)
             for di in R:
                 for x in snks_of[di]:
                     if not x["done"]:

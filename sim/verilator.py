@@ -361,6 +361,8 @@ struct Mon { std::vector<uint32_t> data; };
         bool drained = true;
         for (int i = 0; i < NIN; ++i) drained &= src[i].idx == src[i].n;
         bool all_done = true;""")
+    if plan.busy is not None:
+        w(f"        drained &= !top->{vl_name(plan.busy.name)};")
     for j, s in enumerate(plan.outputs):
         k = di[s.domain]
         w(f"""        if (R[{k}]) {{ Snk &x = snk[{j}];

@@ -1,0 +1,774 @@
+"""Kp block: extremum detection, location refinement, contrast and edge checks (III-A, III-B, IV-C3, Fig. 8).
+
+Bit-exact implementation of :func:`golden.kp.detect` (read its docstring: the integer derivatives, the
+adjugate, the single truncating Q.8 division, the move/reject rules, ``>> 3`` floor contrast, the integer
+edge test). One Kp is shared by all octaves (the paper's Fig. 3): its input ``i`` is the output of the
+:class:`~hdl.arbiter.LowestFirstArbiter` (``index`` = octave, ``payload`` = one
+:func:`~hdl.layouts.dog_layout` word: the ``dog_count`` DoG values of that octave at one (x, y)); its output
+``o`` is the feature stream (the paper's FIFO D, :func:`~hdl.layouts.feature_layout`).
+
+Row storage. Per octave one ``lib.memory.Memory`` (synchronous read) of ``R = 2*window_rows + 4`` rows of
+``width_o`` words (all ``dog_count`` scales of one pixel per word), a circular row buffer. Golden lets a point
+move at most ``window_rows`` rows from its candidate row and needs the 3x3x3 block around it, so the rows
+``cy - (window_rows+1) .. cy + (window_rows+1)`` must be complete: the centre processed when word (x, y)
+arrives is ``(x, y - L)`` with lag ``L = window_rows + 2`` (rows up to y-1 are complete; row y is being
+written into the slot of row y-R, which is not needed). Columns need no lag because the rows read are
+complete. Rows ``H-L .. H-1`` are never processed as centres, so Kp requires ``kp_border >= L`` (they are
+border rows then; the constructor raises otherwise). Memory bits: ``R * sum(width_o) * dog_count * dog_bits``
+(84 000 for the default 320x240, 5-bit DoG).
+
+Position tracking. Per octave, x/y counters and the row slot; a word with ``first`` restarts the octave at
+(0, 0), ``eol`` ends a line; words before the first ``first`` after reset are ignored (counted as border),
+so Kp resynchronises on every frame start. A frame truncated by a FIFO overflow (the FIFO then drops the
+rest of the frame, see :mod:`hdl.kpfifo`) is a prefix of the true frame: every feature Kp emits for it is a
+golden feature of that frame; the next frame starts clean.
+
+State machine (one DoG word at a time; cycles in brackets)::
+
+    IDLE   [1]  accept the word, write it to its row buffer, classify: border -> IDLE; else issue the
+                first window read
+    LOAD   [9]  read the 3x3 pixels (all scales) around the centre into the window registers; in the
+                last cycle the 26-neighbour test of every middle scale in parallel (the paper's Extreme
+                module, fed by the registers and the last pixel straight from the memory)
+                -> candidate mask; none -> IDLE
+           [10] the same read after an x/y move (no test; returns to DERIV)
+    NEXT   [1]  next candidate scale of the mask (lowest first), or IDLE when none is left
+    DERIV  [1]  g' and H' of eq. 4 from the window (scale mux), registered
+    SOLVE  [10] adjugate, det, numerators A g' on the shared multipliers (8 issue steps + 2 latency)
+    DIV    [8]  three restoring dividers in parallel, 8 quotient bits each
+    DECIDE [1]  keep / reject (singular, moves, border, window) / move (x/y move -> LOAD, scale only -> DERIV)
+    CHECK  [6]  eq. 5 dot product and eq. 6-7 products (4 steps + 2 latency), then contrast and edge
+    EMIT   [1+] the feature on ``o`` (waits for ``o.ready``)
+
+Cycles per DoG word (``KP_CYCLES``; measured by the tests): border 1, non-candidate 10 (IDLE +
+LOAD). A candidate word costs ``10 + sum(check) + 1`` (the last NEXT finds the mask empty), plus a 10-cycle
+window reload before a further candidate scale when the previous one moved in x/y. One stability check
+(one candidate scale): 12 when singular, 21 when rejected at its first DECIDE (moves / border / window),
+27 when rejected by contrast or edge, 28 when kept, each x/y move +30 (reload + solve), a scale-only move
++20. So one scale kept without a move is a 39-cycle word and the worst single-scale word (three x/y
+moves, kept) 129; the paper reports 4 / 9 / 44-132.
+
+Arithmetic (widths derived from ``cfg`` by propagating worst-case bounds through the schedule, see
+:func:`kp_widths`): with ``M = dog_max - dog_min``: ``|g'| <= 2M``, ``|H'| <= 8M`` on the diagonal and
+``2M`` off it; for 5-bit DoG the cofactors need 18 bits, det 26, the numerators 24 (+8 fraction): the
+paper's 20.8. Three signed multipliers (19 x 10 bits for 5-bit DoG, 27 x 14 for signed 9-bit; the
+wide operand is a cofactor, tr^2 or det2, the narrow one an H'/g' entry, an offset or a constant), operands
+muxed by a static schedule (``SOLVE_PROGRAM``, ``CHECK_PROGRAM``: 24 + 9 products), outputs registered,
+accumulated into per-result registers (the first product assigns, so nothing needs clearing). The
+division: only ``|off| < 0.5`` needs an exact quotient (< 128 in Q.8); a larger one only needs its sign.
+So ``frac`` restoring steps are enough: the first step decides ``|q| >= 2**(frac-1)``, and when it fails
+the other ``frac-1`` steps give the exact truncated quotient.
+
+Feature order: Kp emits features in the order it finishes them: per octave in raster order of the
+candidate centre (x, y - L), candidate scales of one centre lowest first, octaves interleaved as the
+arbiter delivers their words. Tests compare after sorting by (octave, y, x, scale) like golden.
+
+Cycle accounting outputs (for the report beside the paper's 4 / 9 / 44-132): words and cycles per class
+(``border``, ``noncand`` = interior but no candidate, ``cand`` = at least one candidate scale), the
+min/max cycles of one candidate word and of one stability check (one candidate scale, from NEXT until
+its reject or until its feature is taken), and the count of every golden outcome (``REASONS`` order).
+A word's cycles run from its accepting cycle up to the cycle before Kp is ready again; waiting for
+``o.ready`` counts into the candidate class.
+
+Hierarchy: ``rows<o>`` (the row buffers), ``extreme`` (:class:`Extreme`), ``deriv`` (:class:`Derivatives`);
+the multipliers, dividers and the state machine are in the Kp module itself. :class:`KpBlock` adds the
+FIFOs and the arbiter (Fig. 3's DoG -> Kp path). Single clock domain ``sync``; the top level renames it
+to ``kp``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from amaranth.hdl import Array, Const, Module, Mux, Signal, signed, unsigned
+from amaranth.lib import data, stream, wiring
+from amaranth.lib.memory import Memory
+from amaranth.lib.wiring import In, Out
+
+from golden.kp import REASONS
+
+from .arbiter import arbiter_layout
+from .layouts import dog_layout, dog_shape, feature_layout
+
+__all__ = ["Kp", "Extreme", "Derivatives", "kp_widths", "SOLVE_PROGRAM", "CHECK_PROGRAM", "KP_CYCLES"]
+
+
+@dataclass(frozen=True)
+class Op:
+    dest: str
+    sign: int      # +1: accumulate the product, -1: subtract it
+    a: str
+    b: str
+
+
+def _steps(*rows):
+    return [[Op(*t) for t in row] for row in rows]
+
+
+#: Eq. 4 on 3 multipliers. H' = [[a b c] [b e f] [c f i]], g' = (g0, g1, g2); A = adjugate(H').
+#: A product issued at step k is visible in its accumulator at step k+2; the schedule respects that
+#: (A0x at step 3+, A1x/A22 at step 5+) and no step writes one accumulator twice.
+SOLVE_PROGRAM = _steps(
+    [("A00", +1, "e", "i"), ("A01", +1, "c", "f"), ("A02", +1, "b", "f")],
+    [("A00", -1, "f", "f"), ("A01", -1, "b", "i"), ("A02", -1, "c", "e")],
+    [("A11", +1, "a", "i"), ("A12", +1, "b", "c"), ("A22", +1, "a", "e")],
+    [("A11", -1, "c", "c"), ("A12", -1, "a", "f"), ("A22", -1, "b", "b")],
+    [("det", +1, "A00", "a"), ("n1", +1, "A01", "g0"), ("n2", +1, "A02", "g0")],
+    [("n0", +1, "A00", "g0"), ("n1", +1, "A11", "g1"), ("n2", +1, "A12", "g1")],
+    [("det", +1, "A01", "b"), ("n0", +1, "A01", "g1"), ("n1", +1, "A12", "g2")],
+    [("det", +1, "A02", "c"), ("n0", +1, "A02", "g2"), ("n2", +1, "A22", "g2")],
+)
+
+#: Eq. 5-7: dot = g' . off, tr^2, det2 = a e - b^2, then tr^2 r and det2 (r+1)^2.
+CHECK_PROGRAM = _steps(
+    [("dot", +1, "g0", "off0"), ("trsq", +1, "tr", "tr"), ("det2", +1, "a", "e")],
+    [("dot", +1, "g1", "off1"), ("det2", -1, "b", "b")],
+    [("dot", +1, "g2", "off2"), ("lhs", +1, "trsq", "r")],
+    [("rhs", +1, "det2", "r1sq")],
+)
+
+#: Cycle costs of the state machine (see the module docstring); the tests measure them.
+KP_CYCLES = {
+    "border": 1,             # IDLE
+    "noncand": 10,           # IDLE (accept, first read) + LOAD (8 more reads, 26-neighbour test)
+    "check_singular": 12,    # NEXT + DERIV + SOLVE
+    "check_reject": 21,      # ... + DIV + DECIDE (moves / border / window at the first solve)
+    "check_contrast": 27,    # ... + CHECK (contrast / edge reject, no move)
+    "check_keep": 28,        # ... + EMIT (accepted, no move, no output stall)
+    "move_xy": 30,           # LOAD + DERIV + SOLVE + DIV + DECIDE per x/y move
+    "move_s": 20,            # DERIV + SOLVE + DIV + DECIDE per scale-only move
+    "cand_keep": 39,         # noncand + check_keep + the final NEXT: one scale kept, no move
+}
+KP_CYCLES["check_max"] = KP_CYCLES["check_keep"] + 3 * KP_CYCLES["move_xy"]
+
+
+def _sbits(bound: int) -> int:
+    """Width of a signed value with ``|v| <= bound``."""
+    return int(bound).bit_length() + 1
+
+
+def kp_widths(cfg) -> dict:
+    """Worst-case magnitude of every Kp intermediate, derived from ``cfg`` (bounds, not widths)."""
+    span = cfg.dog_max - cfg.dog_min
+    frac = cfg.kp_frac_bits
+    b = {"c": max(cfg.dog_max, -cfg.dog_min), "g0": 2 * span, "g1": 2 * span, "g2": 2 * span,
+         "a": 8 * span, "e": 8 * span, "i": 8 * span, "b": 2 * span, "cc": 2 * span, "f": 2 * span,
+         "off0": (1 << (frac - 1)) - 1, "off1": (1 << (frac - 1)) - 1, "off2": (1 << (frac - 1)) - 1,
+         "tr": 16 * span, "r": cfg.edge_r, "r1sq": (cfg.edge_r + 1) ** 2}
+    b["c_h"] = b.pop("cc")      # H' entry c (hxs); "c" alone is the centre DoG value
+    # A partial sum never exceeds the sum of its products' bounds; the schedules only read an
+    # accumulator after its last product, so processing the ops in order is enough.
+    for prog in (SOLVE_PROGRAM, CHECK_PROGRAM):
+        for step in prog:
+            for op in step:
+                b[op.dest] = b.get(op.dest, 0) + _src_bound(b, op.a) * _src_bound(b, op.b)
+    b["num"] = max(b["n0"], b["n1"], b["n2"]) << frac
+    return b
+
+
+def _src_bound(b, name):
+    return b["c_h"] if name == "c" else b[name]
+
+
+class Extreme(wiring.Component):
+    """The paper's Extreme module (IV-C3, Fig. 8): the 26-neighbour test of every middle scale at once.
+
+    ``window[3*dy + dx]``: the ``dog_count`` DoG values of pixel (x+dx-1, y+dy-1); ``mask[s]`` is 1 when
+    scale ``s`` (1..dog_count-2) of the centre is strictly greater than all 26 neighbours (or, with
+    signed DoG, strictly smaller than all of them) and ``|D| >= extremum_threshold``. Combinational:
+    78 comparisons per scale pair direction, all in parallel.
+    """
+
+    def __init__(self, cfg):
+        self.cfg = cfg
+        word = data.ArrayLayout(dog_shape(cfg), cfg.dog_count)
+        super().__init__({"window": In(data.ArrayLayout(word, 9)), "mask": Out(cfg.dog_count)})
+
+    def elaborate(self, platform):
+        cfg = self.cfg
+        m = Module()
+        n = cfg.dog_count
+        for s in range(1, n - 1):
+            ctr = self.window[4][s]
+            gt, lt = [], []
+            for ds in (-1, 0, 1):
+                for k in range(9):
+                    if ds == 0 and k == 4:
+                        continue
+                    v = self.window[k][s + ds]
+                    gt.append(ctr > v)
+                    lt.append(ctr < v)
+            all_gt = Signal(name=f"gt{s}")
+            all_lt = Signal(name=f"lt{s}")
+            m.d.comb += [all_gt.eq(Cat_and(gt)), all_lt.eq(Cat_and(lt))]
+            mag = Mux(ctr < 0, -ctr, ctr) if cfg.dog_signed else ctr
+            strong = mag >= cfg.extremum_threshold
+            m.d.comb += self.mask[s].eq(((all_gt | all_lt) if cfg.dog_signed else all_gt) & strong)
+        return m
+
+
+#: Outputs of :class:`Derivatives`; ``c`` is the centre value, ``c_h`` the H' entry d2D/dx ds.
+DERIV_NAMES = ("c", "g0", "g1", "g2", "a", "b", "c_h", "e", "f", "i", "tr")
+
+
+class Derivatives(wiring.Component):
+    """g' and H' of eq. 4 at scale ``scale`` of the 3x3 window (exact integers, see golden.kp).
+
+    ``window`` as for :class:`Extreme`; outputs (combinational, widths from :func:`kp_widths`): ``c``
+    (the centre D), ``g0..g2`` (``2 (D(+1) - D(-1))`` along x, y, s), the H' entries ``a`` = xx, ``b`` = xy,
+    ``c_h`` = xs, ``e`` = yy, ``f`` = ys, ``i`` = ss, and ``tr = a + e`` (eq. 6).
+    """
+
+    def __init__(self, cfg):
+        self.cfg = cfg
+        b = kp_widths(cfg)
+        word = data.ArrayLayout(dog_shape(cfg), cfg.dog_count)
+        members = {"window": In(data.ArrayLayout(word, 9)), "scale": In(range(cfg.dog_count))}
+        for k in DERIV_NAMES:
+            members[k] = Out(signed(_sbits(b[k])))
+        super().__init__(members)
+
+    def elaborate(self, platform):
+        cfg = self.cfg
+        m = Module()
+        n = cfg.dog_count
+        vsel = {}
+        for ds in (-1, 0, 1):
+            for dy in range(3):
+                for dx in range(3):
+                    vsel[ds, dy, dx] = Signal(dog_shape(cfg), name=f"v{ds + 1}{dy}{dx}")
+        with m.Switch(self.scale):
+            for s in range(1, n - 1):
+                with m.Case(s):
+                    for (ds, dy, dx), v in vsel.items():
+                        m.d.comb += v.eq(self.window[dy * 3 + dx][s + ds])
+
+        def at(ds, dy, dx):    # offsets -1..1 on every axis
+            return vsel[ds, dy + 1, dx + 1]
+
+        m.d.comb += [
+            self.c.eq(at(0, 0, 0)),
+            self.g0.eq(2 * (at(0, 0, 1) - at(0, 0, -1))),
+            self.g1.eq(2 * (at(0, 1, 0) - at(0, -1, 0))),
+            self.g2.eq(2 * (at(1, 0, 0) - at(-1, 0, 0))),
+            self.a.eq(4 * (at(0, 0, 1) + at(0, 0, -1) - 2 * at(0, 0, 0))),
+            self.e.eq(4 * (at(0, 1, 0) + at(0, -1, 0) - 2 * at(0, 0, 0))),
+            self.i.eq(4 * (at(1, 0, 0) + at(-1, 0, 0) - 2 * at(0, 0, 0))),
+            self.b.eq(at(0, 1, 1) - at(0, -1, 1) - at(0, 1, -1) + at(0, -1, -1)),
+            self.c_h.eq(at(1, 0, 1) - at(-1, 0, 1) - at(1, 0, -1) + at(-1, 0, -1)),
+            self.f.eq(at(1, 1, 0) - at(-1, 1, 0) - at(1, -1, 0) + at(-1, -1, 0)),
+            self.tr.eq(self.a + self.e),
+        ]
+        return m
+
+
+class Kp(wiring.Component):
+    """The shared Kp block (see the module docstring); ``lanes`` = 3 multipliers (the schedules assume 3)."""
+
+    def __init__(self, cfg):
+        lag = cfg.window_rows + 2
+        if cfg.kp_border < lag:
+            self._MustUse__silence = True
+            raise ValueError(f"Kp processes centre (x, y - {lag}) when word (x, y) arrives, so kp_border must be "
+                             f">= window_rows + 2 = {lag}, got {cfg.kp_border}")
+        if cfg.kp_frac_bits < 2:
+            self._MustUse__silence = True
+            raise ValueError("kp_frac_bits must be >= 2")
+        self.cfg = cfg
+        self.lag = lag
+        self.rows = 2 * cfg.window_rows + 4
+        self.lanes = 3
+        self.bounds = kp_widths(cfg)
+        self.memory_bits = self.rows * sum(cfg.octave_size(o)[0] for o in range(cfg.octaves)) \
+            * cfg.dog_count * cfg.dog_bits
+        super().__init__({
+            "i": In(stream.Signature(arbiter_layout(cfg.octaves, dog_layout(cfg)))),
+            "o": Out(stream.Signature(feature_layout(cfg))),
+            "busy": Out(1),
+            "words_border": Out(32), "words_noncand": Out(32), "words_cand": Out(32),
+            "cycles_border": Out(32), "cycles_noncand": Out(32), "cycles_cand": Out(32),
+            "cand_cycles_min": Out(16, init=0xFFFF), "cand_cycles_max": Out(16),
+            "check_cycles_min": Out(16, init=0xFFFF), "check_cycles_max": Out(16),
+            "outcomes": Out(data.ArrayLayout(unsigned(32), len(REASONS))),
+        })
+
+    def elaborate(self, platform):
+        cfg = self.cfg
+        m = Module()
+        n = cfg.dog_count
+        R, L, b = self.rows, self.lag, cfg.kp_border
+        frac = cfg.kp_frac_bits
+        half = 1 << (frac - 1)
+        nocts = cfg.octaves
+        dsh = dog_shape(cfg)
+        word_shape = data.ArrayLayout(dsh, n)
+        sizes = [cfg.octave_size(o) for o in range(nocts)]
+        wmax = max(w for w, _ in sizes)
+        hmax = max(h for _, h in sizes)
+        B = self.bounds
+        R_ = {r: k for k, r in enumerate(REASONS)}
+
+        # ---------------- row buffers ----------------
+        rps, wps, bases = [], [], []
+        for o, (w, h) in enumerate(sizes):
+            mem = Memory(shape=word_shape, depth=R * w, init=[])
+            m.submodules[f"rows{o}"] = mem
+            rps.append(mem.read_port(domain="sync"))
+            wps.append(mem.write_port(domain="sync"))
+            bases.append(Array(Const(k * w, range(R * w)) for k in range(R)))
+
+        # ---------------- per-octave position ----------------
+        xs = [Signal(range(w + 1), name=f"x{o}") for o, (w, _) in enumerate(sizes)]
+        ys = [Signal(range(h + 1), name=f"y{o}") for o, (_, h) in enumerate(sizes)]
+        yslot = [Signal(range(R), name=f"yslot{o}") for o in range(nocts)]
+        synced = [Signal(name=f"synced{o}") for o in range(nocts)]
+
+        # ---------------- state registers ----------------
+        oc = Signal(range(max(2, nocts)))
+        cx = Signal(range(wmax + 1))
+        cy = Signal(range(hmax + 1))
+        cslot = Signal(range(R))
+        px = Signal(range(wmax + 1))
+        py = Signal(range(hmax + 1))
+        pslot = Signal(range(R))
+        ps = Signal(range(n))
+        moves = Signal(range(cfg.max_moves + 1))
+        cmask = Signal(n)
+        win_centre = Signal()          # the window registers hold the block around the candidate centre
+        load_then_deriv = Signal()     # LOAD returns to DERIV (after a move) instead of testing
+        win = [[Signal(word_shape, name=f"win{dy}{dx}") for dx in range(3)] for dy in range(3)]
+
+        # ---------------- input / IDLE ----------------
+        i_oc = self.i.payload.index
+        word = self.i.payload.payload
+        cur_x = Signal(range(wmax + 1))
+        cur_y = Signal(range(hmax + 1))
+        cur_slot = Signal(range(R))
+        cur_ok = Signal()          # the word has a place in a synchronised frame
+        interior = Signal()        # its centre (x, y - L) is a candidate position
+        accept = Signal()
+        m.d.comb += accept.eq(self.i.valid & self.i.ready)
+        with m.Switch(i_oc):
+            for o, (w, h) in enumerate(sizes):
+                with m.Case(o):
+                    with m.If(word.first):
+                        m.d.comb += [cur_x.eq(0), cur_y.eq(0), cur_slot.eq(0), cur_ok.eq(1)]
+                    with m.Else():
+                        m.d.comb += [cur_x.eq(xs[o]), cur_y.eq(ys[o]), cur_slot.eq(yslot[o]),
+                                     cur_ok.eq(synced[o] & (xs[o] < w) & (ys[o] < h))]
+                    m.d.comb += interior.eq(cur_ok & (cur_x >= b) & (cur_x <= w - 1 - b)
+                                            & (cur_y >= b + L) & (cur_y <= h - 1 - b + L))
+                    m.d.comb += [wps[o].addr.eq(bases[o][cur_slot] + cur_x), wps[o].data.eq(word.data),
+                                 wps[o].en.eq(accept & cur_ok)]
+                    with m.If(accept & cur_ok):
+                        m.d.sync += synced[o].eq(1)
+                        with m.If(word.eol):
+                            m.d.sync += [xs[o].eq(0), ys[o].eq(Mux(cur_y < h, cur_y + 1, h)),
+                                         yslot[o].eq(Mux(cur_slot == R - 1, 0, cur_slot + 1))]
+                        with m.Else():
+                            # cur_y / cur_slot: a ``first`` word restarts the row count as well.
+                            m.d.sync += [xs[o].eq(Mux(cur_x < w, cur_x + 1, w)), ys[o].eq(cur_y),
+                                         yslot[o].eq(cur_slot)]
+
+        # ---------------- window load addressing ----------------
+        ld_k = Signal(range(10))
+        ld_dy = Signal(range(3))
+        ld_dx = Signal(range(3))
+        with m.Switch(ld_k):
+            for k in range(9):
+                with m.Case(k):
+                    m.d.comb += [ld_dy.eq(k // 3), ld_dx.eq(k % 3)]
+        slot_m = Signal(range(R))
+        slot_p = Signal(range(R))
+        m.d.comb += [slot_m.eq(Mux(pslot == 0, R - 1, pslot - 1)), slot_p.eq(Mux(pslot == R - 1, 0, pslot + 1))]
+        ld_slot = Signal(range(R))
+        m.d.comb += ld_slot.eq(Array([slot_m, pslot, slot_p])[ld_dy])
+        ld_col = Signal(range(wmax + 2))
+        m.d.comb += ld_col.eq(px + ld_dx - 1)
+        rdata = Signal(word_shape)
+        # In IDLE the read of the window's first pixel (row cy-1, column x-1 of the incoming word's
+        # octave) is issued together with the accept, so a non-candidate costs one cycle less.
+        in_slot = Signal(range(R))
+        m.d.comb += in_slot.eq(Mux(cur_slot >= L + 1, cur_slot - (L + 1), cur_slot + R - (L + 1)))
+        rd_idle = Signal()
+        for o in range(nocts):
+            m.d.comb += rps[o].addr.eq(Mux(rd_idle, bases[o][in_slot] + cur_x - 1, bases[o][ld_slot] + ld_col))
+        with m.Switch(oc):
+            for o in range(nocts):
+                with m.Case(o):
+                    m.d.comb += rdata.eq(rps[o].data)
+
+        # ---------------- extremum (all middle scales in parallel) ----------------
+        # The last pixel of the window (dy = dx = 2) is taken straight from the memory in the last LOAD
+        # cycle, so the test needs no cycle of its own.
+        m.submodules.extreme = extreme = Extreme(cfg)
+        for dy in range(3):
+            for dx in range(3):
+                m.d.comb += extreme.window[dy * 3 + dx].eq(rdata if (dy, dx) == (2, 2) else win[dy][dx])
+        ext = extreme.mask
+
+        # ---------------- derivatives at (px, py, ps) ----------------
+        m.submodules.deriv = deriv_mod = Derivatives(cfg)
+        m.d.comb += deriv_mod.scale.eq(ps)
+        for dy in range(3):
+            for dx in range(3):
+                m.d.comb += deriv_mod.window[dy * 3 + dx].eq(win[dy][dx])
+
+        src = {}
+        for name, bound in (("c", B["c"]), ("g0", B["g0"]), ("g1", B["g1"]), ("g2", B["g2"]),
+                            ("a", B["a"]), ("b", B["b"]), ("c_h", B["c_h"]), ("e", B["e"]),
+                            ("f", B["f"]), ("i", B["i"]), ("tr", B["tr"])):
+            src[name] = Signal(signed(_sbits(bound)), name=f"d_{name}")
+        d_c = src["c"]
+        deriv = {k: getattr(deriv_mod, k) for k in DERIV_NAMES}
+        do_deriv = Signal()
+        with m.If(do_deriv):
+            m.d.sync += [src[k].eq(v) for k, v in deriv.items()]
+
+        # offsets (Q.frac) of the last solve, used by CHECK
+        for k in range(3):
+            src[f"off{k}"] = Signal(signed(frac), name=f"off{k}")
+        src["r"] = Const(cfg.edge_r, signed(_sbits(cfg.edge_r)))
+        src["r1sq"] = Const((cfg.edge_r + 1) ** 2, signed(_sbits((cfg.edge_r + 1) ** 2)))
+        accs = {}
+        for prog in (SOLVE_PROGRAM, CHECK_PROGRAM):
+            for step in prog:
+                for op in step:
+                    if op.dest not in accs:
+                        accs[op.dest] = Signal(signed(_sbits(B[op.dest])), name=f"acc_{op.dest}")
+        src.update(accs)
+
+        def s_of(name):
+            return src["c_h"] if name == "c" else src[name]
+
+        # ---------------- shared multipliers ----------------
+        S, C = len(SOLVE_PROGRAM), len(CHECK_PROGRAM)
+        steps = SOLVE_PROGRAM + [[], []] + CHECK_PROGRAM + [[], []]
+        check_pc0 = S + 2
+        firsts = set()
+        for base, prog in ((0, SOLVE_PROGRAM), (check_pc0, CHECK_PROGRAM)):
+            seen = set()
+            for k, step in enumerate(prog):
+                dests = [op.dest for op in step]
+                assert len(dests) == len(set(dests)) and len(step) <= self.lanes
+                for op in step:
+                    if op.dest not in seen:
+                        firsts.add((base + k, op.dest))
+                        seen.add(op.dest)
+        wa = max(len(s_of(op.a)) for st in steps for op in st)
+        wb = max(len(s_of(op.b)) for st in steps for op in st)
+        mul_a = [Signal(signed(wa), name=f"mul{j}_a") for j in range(self.lanes)]
+        mul_b = [Signal(signed(wb), name=f"mul{j}_b") for j in range(self.lanes)]
+        prod = [Signal(signed(wa + wb), name=f"mul{j}_p") for j in range(self.lanes)]
+        pc = Signal(range(len(steps) + 1))
+        pc_d = Signal(range(len(steps) + 1))
+        issue = Signal()
+        issue_d = Signal()
+        with m.Switch(pc):
+            for k, step in enumerate(steps):
+                if step:
+                    with m.Case(k):
+                        for j, op in enumerate(step):
+                            m.d.comb += [mul_a[j].eq(s_of(op.a)), mul_b[j].eq(s_of(op.b))]
+        # Registered multiplier outputs (timing); the accumulate stage follows one cycle later.
+        m.d.sync += [prod[j].eq(mul_a[j] * mul_b[j]) for j in range(self.lanes)]
+        m.d.sync += [pc_d.eq(pc), issue_d.eq(issue)]
+        with m.If(issue_d):
+            with m.Switch(pc_d):
+                for k, step in enumerate(steps):
+                    if step:
+                        with m.Case(k):
+                            for j, op in enumerate(step):
+                                acc = accs[op.dest]
+                                p = prod[j] if op.sign > 0 else -prod[j]
+                                m.d.sync += acc.eq(p if (k, op.dest) in firsts else acc + p)
+        for name, sig in accs.items():
+            assert len(sig) >= _sbits(B[name])
+
+        # ---------------- dividers ----------------
+        num_bits = int(B["num"]).bit_length()
+        dd_bits = (int(B["det"]) << (frac - 1)).bit_length()
+        rem = [Signal(unsigned(num_bits), name=f"rem{k}") for k in range(3)]
+        quo = [Signal(unsigned(frac), name=f"quo{k}") for k in range(3)]
+        qneg = [Signal(name=f"qneg{k}") for k in range(3)]
+        dd = Signal(unsigned(dd_bits))
+        div_k = Signal(range(frac + 1))
+        det, nums = accs["det"], [accs["n0"], accs["n1"], accs["n2"]]
+
+        # ---------------- decide (comb from the quotients) ----------------
+        big = [Signal(name=f"big{k}") for k in range(3)]
+        m.d.comb += [big[k].eq(quo[k][frac - 1]) for k in range(3)]
+        step_v = [Signal(signed(2), name=f"step{k}") for k in range(3)]
+        for k in range(3):
+            m.d.comb += step_v[k].eq(Mux(big[k], Mux(qneg[k], -1, 1), 0))
+        nx = Signal(signed(len(px) + 2))
+        ny = Signal(signed(len(py) + 2))
+        nsc = Signal(signed(len(ps) + 2))
+        m.d.comb += [nx.eq(px + step_v[0]), ny.eq(py + step_v[1]), nsc.eq(ps + step_v[2])]
+        out_border = Signal()
+        with m.Switch(oc):
+            for o, (w, h) in enumerate(sizes):
+                with m.Case(o):
+                    m.d.comb += out_border.eq((nx < b) | (nx > w - 1 - b) | (ny < b) | (ny > h - 1 - b)
+                                              | (nsc < 1) | (nsc > n - 2))
+        dyc = Signal(signed(len(ny) + 1))
+        m.d.comb += dyc.eq(ny - cy)
+        out_window = Signal()
+        m.d.comb += out_window.eq((dyc > cfg.window_rows) | (dyc < -cfg.window_rows))
+
+        # ---------------- contrast / edge (comb after CHECK) ----------------
+        fl = feature_layout(cfg)
+        contrast = Signal(fl["contrast"].shape)
+        m.d.comb += contrast.eq((d_c << frac) + (accs["dot"] >> 3))
+        low = Signal()
+        m.d.comb += low.eq((contrast < cfg.contrast_threshold_fx) & (contrast > -cfg.contrast_threshold_fx))
+        edge_ok = Signal()
+        m.d.comb += edge_ok.eq((accs["det2"] > 0) & (accs["lhs"] < accs["rhs"]))
+
+        # ---------------- feature register ----------------
+        feat = Signal(fl)
+        m.d.comb += self.o.payload.eq(feat)
+
+        # ---------------- accounting ----------------
+        wcyc = Signal(16)
+        ccyc = Signal(16)
+        cls = Signal(2)          # 0 border, 1 noncand, 2 cand
+        word_done = Signal()     # the current (non-border) word ends in this cycle
+        check_done = Signal()
+        outcome = Signal(range(len(REASONS) + 1), init=len(REASONS))
+        m.d.comb += self.busy.eq(~self.i.ready)
+
+        def sat16(v):
+            return Mux(v == 0xFFFF, v, v + 1)
+
+        m.d.sync += [wcyc.eq(sat16(wcyc)), ccyc.eq(sat16(ccyc))]
+        with m.If(word_done):
+            tot = Signal(16)
+            m.d.comb += tot.eq(sat16(wcyc))
+            with m.If(cls == 2):
+                m.d.sync += self.cycles_cand.eq(self.cycles_cand + tot)
+                with m.If(tot < self.cand_cycles_min):
+                    m.d.sync += self.cand_cycles_min.eq(tot)
+                with m.If(tot > self.cand_cycles_max):
+                    m.d.sync += self.cand_cycles_max.eq(tot)
+            with m.Else():
+                m.d.sync += self.cycles_noncand.eq(self.cycles_noncand + tot)
+        with m.If(check_done):
+            tot = Signal(16)
+            m.d.comb += tot.eq(sat16(ccyc))
+            with m.If(tot < self.check_cycles_min):
+                m.d.sync += self.check_cycles_min.eq(tot)
+            with m.If(tot > self.check_cycles_max):
+                m.d.sync += self.check_cycles_max.eq(tot)
+        with m.Switch(outcome):
+            for k in range(len(REASONS)):
+                with m.Case(k):
+                    m.d.sync += self.outcomes[k].eq(self.outcomes[k] + 1)
+
+        def finish(reason):
+            """End the current candidate scale with ``reason`` (not for accepted: EMIT does that)."""
+            m.d.comb += [outcome.eq(R_[reason]), check_done.eq(1)]
+            m.next = "NEXT"
+
+        # ---------------- the state machine ----------------
+        with m.FSM(name="kp"):
+            with m.State("IDLE"):
+                m.d.comb += [self.i.ready.eq(1), rd_idle.eq(1)]
+                with m.If(accept):
+                    m.d.sync += [oc.eq(i_oc), cx.eq(cur_x), px.eq(cur_x), cy.eq(cur_y - L), py.eq(cur_y - L),
+                                 cslot.eq(Mux(cur_slot >= L, cur_slot - L, cur_slot + R - L)),
+                                 pslot.eq(Mux(cur_slot >= L, cur_slot - L, cur_slot + R - L)),
+                                 wcyc.eq(1), ld_k.eq(1)]
+                    with m.If(interior):
+                        m.d.sync += [load_then_deriv.eq(0), win_centre.eq(1), cls.eq(1)]
+                        m.next = "LOAD"
+                    with m.Else():
+                        m.d.sync += [self.words_border.eq(self.words_border + 1),
+                                     self.cycles_border.eq(self.cycles_border + 1)]
+
+            with m.State("LOAD"):
+                m.d.sync += ld_k.eq(ld_k + 1)
+                with m.Switch(ld_k):
+                    for k in range(1, 10):
+                        with m.Case(k):
+                            m.d.sync += win[(k - 1) // 3][(k - 1) % 3].eq(rdata)
+                with m.If(ld_k == 9):
+                    with m.If(load_then_deriv):
+                        m.next = "DERIV"
+                    with m.Else():
+                        # EXT merged here: the candidate mask of every middle scale at once.
+                        m.d.sync += cmask.eq(ext)
+                        with m.If(ext == 0):
+                            m.d.comb += word_done.eq(1)
+                            m.d.sync += self.words_noncand.eq(self.words_noncand + 1)
+                            m.next = "IDLE"
+                        with m.Else():
+                            m.d.sync += [cls.eq(2), self.words_cand.eq(self.words_cand + 1)]
+                            m.next = "NEXT"
+
+            with m.State("NEXT"):
+                m.d.sync += [px.eq(cx), py.eq(cy), pslot.eq(cslot), moves.eq(0), ccyc.eq(1)]
+                with m.If(cmask == 0):
+                    m.d.comb += word_done.eq(1)
+                    m.next = "IDLE"
+                with m.Else():
+                    for s in range(1, n - 1):
+                        with (m.If(cmask[s]) if s == 1 else m.Elif(cmask[s])):
+                            m.d.sync += [ps.eq(s), cmask[s].eq(0)]
+                    with m.If(win_centre):
+                        m.next = "DERIV"
+                    with m.Else():
+                        m.d.sync += [win_centre.eq(1), load_then_deriv.eq(1), ld_k.eq(0)]
+                        m.next = "LOAD"
+
+            with m.State("DERIV"):
+                m.d.comb += do_deriv.eq(1)
+                if cfg.refine:
+                    m.d.sync += pc.eq(0)
+                    m.next = "SOLVE"
+                else:
+                    m.d.sync += [pc.eq(check_pc0)] + [src[f"off{k}"].eq(0) for k in range(3)]
+                    m.next = "CHECK"
+
+            with m.State("SOLVE"):
+                m.d.comb += issue.eq(1)
+                m.d.sync += pc.eq(pc + 1)
+                with m.If(pc == S + 1):
+                    # Accumulators are final here (last issue at S-1, accumulated at S).
+                    with m.If(det == 0):
+                        finish("singular")
+                    with m.Else():
+                        for k in range(3):
+                            nk = nums[k]
+                            m.d.sync += [rem[k].eq(Mux(nk < 0, -nk, nk) << frac),
+                                         qneg[k].eq((nk > 0) ^ (det < 0)), quo[k].eq(0)]
+                        m.d.sync += [dd.eq(Mux(det < 0, -det, det) << (frac - 1)), div_k.eq(0)]
+                        m.next = "DIV"
+
+            with m.State("DIV"):
+                m.d.sync += [dd.eq(dd >> 1), div_k.eq(div_k + 1)]
+                for k in range(3):
+                    with m.If(rem[k] >= dd):
+                        m.d.sync += [rem[k].eq(rem[k] - dd), quo[k].eq(Cat1(quo[k]))]
+                    with m.Else():
+                        m.d.sync += quo[k].eq(quo[k] << 1)
+                with m.If(div_k == frac - 1):
+                    m.next = "DECIDE"
+
+            with m.State("DECIDE"):
+                with m.If(~(big[0] | big[1] | big[2])):
+                    for k in range(3):
+                        m.d.sync += src[f"off{k}"].eq(Mux(qneg[k], -quo[k], quo[k]))
+                    m.d.sync += pc.eq(check_pc0)
+                    m.next = "CHECK"
+                with m.Elif(moves >= cfg.max_moves):
+                    finish("moves")
+                with m.Elif(out_border):
+                    finish("border")
+                with m.Elif(out_window):
+                    finish("window")
+                with m.Else():
+                    m.d.sync += [px.eq(nx), py.eq(ny), ps.eq(nsc), moves.eq(moves + 1)]
+                    with m.If(step_v[1] > 0):
+                        m.d.sync += pslot.eq(slot_p)
+                    with m.Elif(step_v[1] < 0):
+                        m.d.sync += pslot.eq(slot_m)
+                    with m.If(big[0] | big[1]):
+                        m.d.sync += [win_centre.eq(0), load_then_deriv.eq(1), ld_k.eq(0)]
+                        m.next = "LOAD"
+                    with m.Else():
+                        m.next = "DERIV"
+
+            with m.State("CHECK"):
+                m.d.comb += issue.eq(1)
+                m.d.sync += pc.eq(pc + 1)
+                with m.If(pc == check_pc0 + C + 1):
+                    m.d.sync += [feat.octave.eq(oc), feat.scale.eq(ps), feat.x.eq(px), feat.y.eq(py),
+                                 feat.off_x.eq(src["off0"]), feat.off_y.eq(src["off1"]),
+                                 feat.off_s.eq(src["off2"]), feat.contrast.eq(contrast), feat.moves.eq(moves)]
+                    if cfg.stability:
+                        with m.If(low):
+                            finish("contrast")
+                        with m.Elif(~edge_ok):
+                            finish("edge")
+                        with m.Else():
+                            m.next = "EMIT"
+                    else:
+                        m.next = "EMIT"
+
+            with m.State("EMIT"):
+                m.d.comb += self.o.valid.eq(1)
+                with m.If(self.o.ready):
+                    m.d.comb += [outcome.eq(R_["accepted"]), check_done.eq(1)]
+                    m.next = "NEXT"
+        return m
+
+
+def Cat_and(terms):
+    """AND of a list of 1-bit values."""
+    from amaranth.hdl import Cat
+    return Cat(*terms).all()
+
+
+def Cat1(q):
+    """``(q << 1) | 1`` at the width of ``q``."""
+    from amaranth.hdl import Cat
+    return Cat(Const(1, 1), q[:-1])
+
+
+class KpBlock(wiring.Component):
+    """Fig. 3's DoG -> Kp path: one :class:`~hdl.kpfifo.KpFifo` per octave (``cfg.fifo_depths``, write side
+    in ``pixel_domain``), the :class:`~hdl.arbiter.LowestFirstArbiter` and the shared :class:`Kp` (both in
+    ``kp_domain``).
+
+    Ports: ``i[o]`` the DoG stream of octave ``o`` (never back-pressured; see the FIFO's drop rule),
+    ``o`` the feature stream (kp domain), the FIFO monitors as arrays indexed by octave (pixel domain)
+    and the Kp's status outputs under the same names (kp domain).
+    """
+
+    FIFO_MONITORS = ("level", "max_level", "max_level_total", "overflow", "dropped")
+    KP_STATUS = ("busy", "words_border", "words_noncand", "words_cand", "cycles_border", "cycles_noncand",
+                 "cycles_cand", "cand_cycles_min", "cand_cycles_max", "check_cycles_min", "check_cycles_max",
+                 "outcomes")
+
+    def __init__(self, cfg, *, pixel_domain: str = "pixel", kp_domain: str = "kp"):
+        from amaranth.hdl import DomainRenamer
+        from .arbiter import LowestFirstArbiter
+        from .kpfifo import KpFifo
+        self.cfg = cfg
+        self.fifos = [KpFifo(cfg, d, w_domain=pixel_domain, r_domain=kp_domain) for d in cfg.fifo_depths]
+        self.arbiter = DomainRenamer(kp_domain)(LowestFirstArbiter(cfg.octaves, dog_layout(cfg)))
+        self.core = Kp(cfg)
+        self.kp = DomainRenamer(kp_domain)(self.core)
+        dmax = max(cfg.fifo_depths)
+        members = {
+            "i": In(stream.Signature(dog_layout(cfg))).array(cfg.octaves),
+            "o": Out(stream.Signature(feature_layout(cfg))),
+        }
+        for name in self.FIFO_MONITORS:
+            shape = unsigned(self.fifos[0].dropped.shape().width) if name == "dropped" else \
+                unsigned(1) if name == "overflow" else unsigned(dmax.bit_length())
+            members[f"fifo_{name}"] = Out(data.ArrayLayout(shape, cfg.octaves))
+        for name in self.KP_STATUS:
+            members[name] = Out(self.core.signature.members[name].shape,
+                                init=self.core.signature.members[name].init)
+        super().__init__(members)
+
+    def elaborate(self, platform):
+        m = Module()
+        for o, f in enumerate(self.fifos):
+            m.submodules[f"fifo{o}"] = f
+            wiring.connect(m, wiring.flipped(self.i[o]), f.i)
+            wiring.connect(m, f.o, self.arbiter.i[o])
+            for name in self.FIFO_MONITORS:
+                m.d.comb += getattr(self, f"fifo_{name}")[o].eq(getattr(f, name))
+        m.submodules.arbiter = self.arbiter
+        m.submodules.kp = self.kp
+        wiring.connect(m, self.arbiter.o, self.core.i)
+        wiring.connect(m, self.core.o, wiring.flipped(self.o))
+        for name in self.KP_STATUS:
+            m.d.comb += getattr(self, name).eq(getattr(self.core, name))
+        return m
+
+
+__all__ += ["KpBlock"]

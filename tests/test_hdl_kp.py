@@ -1,0 +1,285 @@
+"""Kp RTL (hdl/kp.py) against golden/kp.py under pysim: features equal after sorting, every decision path."""
+
+import random
+import time
+
+import cv2
+import numpy as np
+import pytest
+from amaranth.back import verilog
+from amaranth.sim import Simulator
+
+from golden.config import DEFAULT, SiftConfig
+from golden.dog import pyramid
+from golden.features import FEATURE_DTYPE
+from golden.kp import REASONS, candidates, detect, refine
+from hdl.kp import KP_CYCLES, Kp
+from tests.conftest import photo
+
+FIELDS = [n for n in FEATURE_DTYPE.names]
+
+
+def dog_words(d, octave):
+    """Arbiter-output payloads of one octave's DoG stack ``d`` (dog_count, H, W), raster order."""
+    n, h, w = d.shape
+    out = []
+    for y in range(h):
+        for x in range(w):
+            out.append({"index": octave, "payload": {
+                "data": [int(v) for v in d[:, y, x]],
+                "first": int(x == 0 and y == 0), "eol": int(x == w - 1),
+                "last": int(x == w - 1 and y == h - 1)}})
+    return out
+
+
+def interleave(per_octave, seed=0):
+    """Merge per-octave word lists at random, keeping each octave's order (as the arbiter may)."""
+    rng = random.Random(seed)
+    idx = [0] * len(per_octave)
+    out = []
+    while True:
+        live = [o for o, ws in enumerate(per_octave) if idx[o] < len(ws)]
+        if not live:
+            return out
+        o = rng.choices(live, weights=[len(per_octave[k]) for k in live])[0]
+        out.append(per_octave[o][idx[o]])
+        idx[o] += 1
+
+
+def to_features(items):
+    f = np.zeros(len(items), FEATURE_DTYPE)
+    for k, it in enumerate(items):
+        for name in FIELDS:
+            f[k][name] = it[name]
+    return np.sort(f, order=["octave", "y", "x", "scale"]) if len(f) else f
+
+
+def sort_golden(f):
+    return np.sort(f, order=["octave", "y", "x", "scale"]) if len(f) else f
+
+
+STATUS = ("words_border", "words_noncand", "words_cand", "cycles_border", "cycles_noncand", "cycles_cand",
+          "cand_cycles_min", "cand_cycles_max", "check_cycles_min", "check_cycles_max")
+
+
+def run_kp(cfg, words, n_expected, stall=0.0, seed=0, extra_cycles=40):
+    """Feed ``words`` into a Kp, collect ``n_expected`` features (then wait until Kp is idle).
+
+    Returns ``(features (sorted), status dict, cycles)``.
+    """
+    dut = Kp(cfg)
+    limit = 20 * len(words) + 300 * n_expected + 10_000
+    sim = Simulator(dut)
+    sim.add_clock(1e-8)
+    rng = random.Random(seed)
+    got, state = [], {}
+    names = list(dut.o.payload.shape().members.keys())
+
+    async def source(ctx):
+        for w in words:
+            ctx.set(dut.i.payload, w)
+            ctx.set(dut.i.valid, 1)
+            await ctx.tick().until(dut.i.ready)
+        ctx.set(dut.i.valid, 0)
+        state["fed"] = True
+
+    async def sink(ctx):
+        ctx.set(dut.o.ready, 1)
+        t0 = time.perf_counter()
+        while len(got) < n_expected:
+            if stall:
+                ready = 0 if rng.random() < stall else 1
+                ctx.set(dut.o.ready, ready)
+                _, _, valid, payload = await ctx.tick().sample(dut.o.valid, dut.o.payload)
+                took = valid and ready
+            else:
+                took, payload = await ctx.tick().sample(dut.o.valid, dut.o.payload).until(dut.o.valid)
+            if took:
+                got.append({k: int(payload[k]) for k in names})
+            assert time.perf_counter() - t0 < 600
+        ctx.set(dut.o.ready, 1)
+        # The source drops valid after its last word; then Kp finishes that word.
+        await ctx.tick().until(~dut.i.valid & ~dut.busy & ~dut.o.valid)
+        for _ in range(extra_cycles):      # nothing more may come out
+            _, _, valid = await ctx.tick().sample(dut.o.valid)
+            assert not valid, "more features than golden"
+        for k in STATUS:
+            state[k] = ctx.get(getattr(dut, k))
+        state["outcomes"] = {r: int(ctx.get(dut.outcomes[j])) for j, r in enumerate(REASONS)}
+
+    async def clock(ctx):
+        n = 0
+        while True:
+            await ctx.tick()
+            n += 1
+            state["cycles"] = n
+            if n > limit:
+                raise TimeoutError(f"{len(got)}/{n_expected} features after {n} cycles: {got[-3:]}")
+
+    sim.add_testbench(source, background=True)
+    sim.add_testbench(clock, background=True)
+    sim.add_testbench(sink)
+    sim.run()
+    assert len(got) == n_expected, (len(got), n_expected)
+    return to_features(got), state, state["cycles"]
+
+
+def golden_outcomes(dogs, cfg):
+    seen = {r: 0 for r in REASONS}
+    for d in dogs:
+        s, y, x = candidates(d, cfg)
+        _, reason, _ = refine(d, s, y, x, cfg)
+        for r in reason:
+            seen[REASONS[r]] += 1
+    return seen
+
+
+def check_frame(cfg, dogs, seed=0, stall=0.0):
+    gold, stats = detect(dogs, cfg)
+    words = interleave([dog_words(d, o) for o, d in enumerate(dogs)], seed)
+    t = time.time()
+    got, st, cyc = run_kp(cfg, words, len(gold), stall=stall, seed=seed)
+    print(f"\n{len(words)} words, {len(gold)} features, {cyc} cycles in {time.time() - t:.1f} s; "
+          + ", ".join(f"{k}={st[k]}" for k in STATUS))
+    assert np.array_equal(got, sort_golden(gold)), (got, gold)
+    # Word classes and outcomes agree with golden's accounting.
+    assert st["words_border"] == sum(s.border for s in stats)
+    assert st["words_noncand"] == sum(s.noncandidate for s in stats)
+    assert st["words_cand"] == sum(s.candidate_words for s in stats)
+    assert st["outcomes"] == golden_outcomes(dogs, cfg), st["outcomes"]
+    return st
+
+
+def test_photo_bit_exact():
+    """coffee.png downscaled to 64x48, 3 octaves, the paper's unsigned 5-bit DoG."""
+    cfg = SiftConfig(width=64, height=48)
+    _, dogs = pyramid(photo("coffee", (64, 48)), cfg)
+    st = check_frame(cfg, dogs, seed=1)
+    # Constant cycle costs of the documented state machine.
+    assert st["cycles_border"] == KP_CYCLES["border"] * st["words_border"]
+    assert st["cycles_noncand"] == KP_CYCLES["noncand"] * st["words_noncand"]
+    assert st["check_cycles_min"] >= KP_CYCLES["check_singular"]
+    assert st["cand_cycles_max"] >= KP_CYCLES["cand_keep"]
+
+
+def test_verilog_converts():
+    """Kp for the paper's configuration and for signed 9-bit DoG, and the whole FIFOs + arbiter + Kp."""
+    from hdl.kp import KpBlock
+    assert "module kp" in verilog.convert(Kp(DEFAULT), name="kp")
+    assert "module kp" in verilog.convert(Kp(DEFAULT.replace(dog_signed=True, dog_bits=9)), name="kp")
+    assert "module kp_block" in verilog.convert(KpBlock(DEFAULT), name="kp_block")
+
+
+# --------------------------------------------------------------------------------------------------
+# every decision path, on synthetic signed 9-bit DoG stacks
+
+PATH_CFG = SiftConfig(width=24, height=24, octaves=1, dog_signed=True, dog_bits=9, fifo_depths=(127,))
+#: Seeds of random smooth stacks (found by searching with golden, like
+#: tests/test_golden.py::test_each_rejection_path_is_reachable) that together reach every outcome but
+#: "singular", which :func:`plant_singular` adds.
+PATH_SEEDS = (0, 2, 8)
+
+
+def smooth_stack(seed, shape=(5, 24, 24)):
+    rng = np.random.default_rng(seed)
+    d = rng.normal(0, 40, shape).astype(np.float32)
+    d = np.stack([cv2.GaussianBlur(p, (0, 0), rng.uniform(0.6, 2.0)) for p in d])
+    return np.clip(np.round(d), -256, 255).astype(np.int16)
+
+
+def plant_singular(d, y=6, x=6):
+    """A strict maximum at scale 2 whose H' is singular: Hxx = Hyy = -80, Hxy = 80, Hxs = Hys = 0."""
+    d = d.copy()
+    d[1:4, y - 1:y + 2, x - 1:x + 2] = 60
+    d[2, y - 1:y + 2, x - 1:x + 2] = 90
+    d[2, y - 1, x + 1] = d[2, y + 1, x - 1] = 50
+    d[2, y, x] = 100
+    return d
+
+
+#: Seeds of rougher stacks (uniform noise, blur sigma 0.3-1) where points kept after 1, 2 and 3 moves occur.
+ROUGH_SEEDS = (1012, 1035)
+
+
+def rough_stack(seed, shape=(5, 24, 24)):
+    rng = np.random.default_rng(seed)
+    d = rng.integers(-256, 256, shape).astype(np.float32)
+    sig = rng.uniform(0.3, 1.0)
+    d = np.stack([cv2.GaussianBlur(p, (0, 0), sig) for p in d])
+    return np.clip(np.round(d), -256, 255).astype(np.int16)
+
+
+def path_stacks():
+    return ([plant_singular(smooth_stack(PATH_SEEDS[0]))] + [smooth_stack(s) for s in PATH_SEEDS[1:]]
+            + [rough_stack(s) for s in ROUGH_SEEDS])
+
+
+def test_every_decision_path():
+    """Five frames of one octave, back to back: every golden outcome occurs, points are kept after 0..3
+    moves, and the RTL agrees."""
+    cfg = PATH_CFG
+    stacks = path_stacks()
+    seen = golden_outcomes(stacks, cfg)
+    assert all(seen[r] > 0 for r in REASONS), seen
+    gold = np.concatenate([detect([d], cfg)[0] for d in stacks])
+    assert set(gold["moves"].tolist()) == set(range(cfg.max_moves + 1))
+    words = [w for d in stacks for w in dog_words(d, 0)]
+    got, st, cyc = run_kp(cfg, words, len(gold))
+    print(f"\n{len(words)} words, {len(gold)} features, {cyc} cycles; outcomes {st['outcomes']}; "
+          + ", ".join(f"{k}={st[k]}" for k in STATUS))
+    assert np.array_equal(got, sort_golden(gold))
+    assert st["outcomes"] == seen
+    assert st["cycles_border"] == KP_CYCLES["border"] * st["words_border"]
+    assert st["cycles_noncand"] == KP_CYCLES["noncand"] * st["words_noncand"]
+    assert st["check_cycles_min"] == KP_CYCLES["check_singular"]
+    # a point kept after three x/y moves: check_keep + 3 * move_xy
+    assert st["check_cycles_max"] == KP_CYCLES["check_max"]
+
+
+def uniform_stack(cfg, seed, shape=(5, 24, 24)):
+    """Unsmoothed uniform DoG over the whole range: large derivatives, the widths' worst region."""
+    rng = np.random.default_rng(seed)
+    return rng.integers(cfg.dog_min, cfg.dog_max + 1, shape).astype(np.int16)
+
+
+def test_full_range_values():
+    """Uniform random DoG values over the full signed 9-bit and unsigned 5-bit ranges (one frame each,
+    in one run per config): bit-exact, so no intermediate overflows its derived width."""
+    for cfg in (PATH_CFG, PATH_CFG.replace(dog_signed=False, dog_bits=5)):
+        d = uniform_stack(cfg, 11)
+        gold, _ = detect([d], cfg)
+        seen = golden_outcomes([d], cfg)
+        got, st, _ = run_kp(cfg, dog_words(d, 0), len(gold))
+        print(f"\ndog_bits={cfg.dog_bits} signed={cfg.dog_signed}: {len(gold)} features, outcomes {seen}")
+        assert np.array_equal(got, sort_golden(gold))
+        assert st["outcomes"] == seen
+
+
+def test_switches_of_fig2():
+    """``refine=False`` (offsets 0, no moves) and ``stability=False`` (no eq. 5-7) behave like golden."""
+    d = smooth_stack(PATH_SEEDS[2])
+    for cfg in (PATH_CFG.replace(refine=False), PATH_CFG.replace(stability=False)):
+        gold, _ = detect([d], cfg)
+        got, st, _ = run_kp(cfg, dog_words(d, 0), len(gold))
+        assert np.array_equal(got, sort_golden(gold))
+        assert st["outcomes"] == golden_outcomes([d], cfg)
+
+
+def test_rejects_infeasible_lag():
+    with pytest.raises(ValueError, match="kp_border"):
+        Kp(PATH_CFG.replace(kp_border=2))
+
+
+def test_other_parameters():
+    """Everything derived from cfg: a 2-row window (8-row buffers, lag 4), 5 moves, Q.10 offsets, other
+    thresholds; with random back-pressure on the feature stream."""
+    cfg = PATH_CFG.replace(window_rows=2, max_moves=5, kp_border=4, kp_frac_bits=10, edge_r=12,
+                           contrast_threshold=1.5, extremum_threshold=3)
+    d = rough_stack(ROUGH_SEEDS[1])
+    gold, _ = detect([d], cfg)
+    seen = golden_outcomes([d], cfg)
+    assert seen["moves"] + seen["window"] + seen["border"] > 0 and seen["accepted"] > 0, seen
+    got, st, _ = run_kp(cfg, dog_words(d, 0), len(gold), stall=0.3, seed=2)
+    print(f"\n{len(gold)} features, outcomes {seen}")
+    assert np.array_equal(got, sort_golden(gold))
+    assert st["outcomes"] == seen

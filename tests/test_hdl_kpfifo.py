@@ -1,0 +1,176 @@
+"""DoG->Kp FIFO (hdl/kpfifo.py): exact depth, drops without back-pressure, monitors; and the whole
+FIFOs + arbiter + Kp chain recovering from an overflow (two clock domains, pysim)."""
+
+import time
+
+import numpy as np
+from amaranth.hdl import ClockDomain, Elaboratable, Module
+from amaranth.sim import Simulator
+
+from golden.config import DEFAULT, SiftConfig
+from golden.dog import pyramid
+from golden.kp import detect
+from hdl.kp import KpBlock
+from hdl.kpfifo import KpFifo
+from tests.conftest import photo
+from tests.test_hdl_kp import FIELDS, dog_words, interleave, sort_golden, to_features
+
+
+def word(k, first=0):
+    return {"data": [k % 32, (k // 32) % 32, 1, 2, 3], "first": first, "eol": 0, "last": 0}
+
+
+class FifoTop(Elaboratable):
+    def __init__(self, dut):
+        self.dut = dut
+
+    def elaborate(self, platform):
+        m = Module()
+        m.domains.pixel = ClockDomain()
+        m.domains.kp = ClockDomain()
+        m.submodules.dut = self.dut
+        return m
+
+
+def test_exact_depth_drop_and_resync():
+    """Depth 5 (AsyncFIFO rounds to 8): a burst keeps exactly 5, drops the rest of the frame, counts,
+    and the next frame's ``first`` gets through once there is room."""
+    dut = KpFifo(DEFAULT, 5)
+    sim = Simulator(FifoTop(dut))
+    sim.add_clock(1e-8, domain="pixel")
+    sim.add_clock(0.3e-8, domain="kp")
+    got = []
+    res = {}
+
+    async def writer(ctx):
+        assert ctx.get(dut.i.ready) == 1
+        for k in range(12):                       # frame A: 12 words, nobody reads
+            ctx.set(dut.i.payload, word(k, first=int(k == 0)))
+            ctx.set(dut.i.valid, 1)
+            await ctx.tick("pixel")
+        ctx.set(dut.i.valid, 0)
+        for _ in range(4):
+            await ctx.tick("pixel")
+        res["a"] = {k: ctx.get(getattr(dut, k)) for k in ("level", "max_level", "max_level_total",
+                                                            "overflow", "dropped")}
+        res["release"] = True
+        for _ in range(40):                       # the reader drains while frame A's rest would come
+            await ctx.tick("pixel")
+        for k in range(3):                        # more words of frame A: still discarded
+            ctx.set(dut.i.payload, word(100 + k))
+            ctx.set(dut.i.valid, 1)
+            await ctx.tick("pixel")
+        for k in range(4):                        # frame B
+            ctx.set(dut.i.payload, word(200 + k, first=int(k == 0)))
+            ctx.set(dut.i.valid, 1)
+            await ctx.tick("pixel")
+        ctx.set(dut.i.valid, 0)
+        for _ in range(30):
+            await ctx.tick("pixel")
+        res["b"] = {k: ctx.get(getattr(dut, k)) for k in ("level", "max_level", "max_level_total",
+                                                            "overflow", "dropped")}
+
+    async def reader(ctx):
+        while not res.get("release"):
+            await ctx.tick("kp")
+        ctx.set(dut.o.ready, 1)
+        while len(got) < 9:
+            valid, payload = await ctx.tick("kp").sample(dut.o.valid, dut.o.payload).until(dut.o.valid)
+            got.append((int(payload.data[0]) + 32 * int(payload.data[1]), int(payload.first)))
+
+    sim.add_testbench(writer)
+    sim.add_testbench(reader)
+    sim.run()
+    a, b = res["a"], res["b"]
+    assert a == {"level": 5, "max_level": 5, "max_level_total": 5, "overflow": 1, "dropped": 7}, a
+    assert got == [(0, 1), (1, 0), (2, 0), (3, 0), (4, 0), (200, 1), (201, 0), (202, 0), (203, 0)], got
+    assert b["overflow"] == 1 and b["dropped"] == 10 and b["level"] == 0, b
+    assert b["max_level"] >= 1 and b["max_level_total"] == 5, b
+
+
+def test_overflow_then_clean_frame():
+    """Depths 2/2/2, frame 1 at one word per 12 Kp cycles, never waiting: the FIFOs overflow
+    (flags, drop counts, a max level of 2); frame 1's features are a subset of golden's (a delivered
+    frame is a prefix); frame 2 -- written only while a FIFO reports room -- equals golden exactly."""
+    cfg = SiftConfig(width=32, height=28, kp_border=3, fifo_depths=(2, 2, 2))
+    img1, img2 = photo("coffee", (32, 28)), photo("camera", (32, 28))
+    dogs1, dogs2 = pyramid(img1, cfg)[1], pyramid(img2, cfg)[1]
+    gold1, gold2 = detect(dogs1, cfg)[0], detect(dogs2, cfg)[0]
+    words1 = interleave([dog_words(d, o) for o, d in enumerate(dogs1)], 3)
+    words2 = interleave([dog_words(d, o) for o, d in enumerate(dogs2)], 4)
+    blk = KpBlock(cfg)
+    sim = Simulator(FifoTop(blk))
+    # Frame 1 brings one word per 4 pixel clocks (the FIFO's level estimate sees a read ~3-4 pixel
+    # clocks late, so a 2-word FIFO cannot take words faster) = 12 Kp cycles: a non-candidate word (10)
+    # keeps up, a candidate word (>= 23) does not.
+    sim.add_clock(3e-8, domain="pixel")
+    sim.add_clock(1e-8, domain="kp")
+    phase = {"n": 1, "done": False}
+    feats = {1: [], 2: []}
+    mon = {}
+    names = list(blk.o.payload.shape().members.keys())
+    depth = cfg.fifo_depths
+
+    def busy(ctx):
+        return (any(ctx.get(blk.fifo_level[o]) for o in range(cfg.octaves)) or ctx.get(blk.busy)
+                or ctx.get(blk.o.valid))
+
+    def monitors(ctx, names):
+        return [{k: ctx.get(getattr(blk, f"fifo_{k}")[o]) for k in names} for o in range(cfg.octaves)]
+
+    async def source(ctx):
+        for w in words1:                  # one word per pixel clock, no waiting: overflows
+            port = blk.i[w["index"]]
+            assert ctx.get(port.ready)
+            ctx.set(port.payload, w["payload"])
+            ctx.set(port.valid, 1)
+            await ctx.tick("pixel")
+            ctx.set(port.valid, 0)
+            for _ in range(3):
+                await ctx.tick("pixel")
+        # vertical blanking: wait until every FIFO is empty and Kp idle
+        while busy(ctx):
+            await ctx.tick("pixel")
+        for _ in range(4):
+            await ctx.tick("pixel")
+        mon[1] = monitors(ctx, ("overflow", "dropped", "max_level_total"))
+        phase["n"] = 2
+        for w in words2:                  # a camera that waits while the FIFO reports no room
+            o = w["index"]
+            while ctx.get(blk.fifo_level[o]) >= depth[o]:
+                await ctx.tick("pixel")
+            ctx.set(blk.i[o].payload, w["payload"])
+            ctx.set(blk.i[o].valid, 1)
+            await ctx.tick("pixel")
+            ctx.set(blk.i[o].valid, 0)
+        while busy(ctx):
+            await ctx.tick("pixel")
+        for _ in range(4):
+            await ctx.tick("pixel")
+        mon[2] = monitors(ctx, ("overflow", "dropped", "max_level"))
+        phase["done"] = True
+
+    async def sink(ctx):
+        ctx.set(blk.o.ready, 1)
+        while not phase["done"]:
+            _, _, valid, payload = await ctx.tick("kp").sample(blk.o.valid, blk.o.payload)
+            if valid:
+                feats[phase["n"]].append({k: int(payload[k]) for k in names})
+
+    t = time.time()
+    sim.add_testbench(source)
+    sim.add_testbench(sink, background=True)
+    sim.run()
+    print(f"\nmonitors after frame 1 {mon[1]}, after frame 2 {mon[2]}; frame 1: {len(feats[1])} of "
+          f"{len(gold1)} golden features, frame 2: {len(feats[2])}; {time.time() - t:.1f} s")
+    # Octave 0 (the busiest, though served first) overflows and discards the rest of its frame, which
+    # leaves the Kp time for the others.
+    assert mon[1][0]["overflow"] and mon[1][0]["dropped"] > 0 and mon[1][0]["max_level_total"] == 2, mon[1]
+    assert all((m["dropped"] > 0) == bool(m["overflow"]) for m in mon[1]), mon[1]
+    # Frame 2 dropped nothing more, and it matches golden exactly.
+    assert [m["dropped"] for m in mon[2]] == [m["dropped"] for m in mon[1]]
+    assert np.array_equal(to_features(feats[2]), sort_golden(gold2))
+    assert len(gold2) > 0
+    g1 = {tuple(int(r[k]) for k in FIELDS) for r in gold1}
+    assert all(tuple(f[k] for k in FIELDS) in g1 for f in feats[1])
+    assert 0 < len(feats[1]) < len(gold1)
