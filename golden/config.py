@@ -86,6 +86,7 @@ class SiftConfig:
     kp_frac_bits: int = 8
     kp_border: int = 5              #: DoG pixels closer than this to an edge are "border" (no test)
     extremum_threshold: int = 1     #: |D| must reach this before the 26-neighbour test
+    extremum_tiebreak: bool = True  #: equal to earlier neighbours allowed (one candidate per plateau)
     contrast_threshold: float = 3.0  #: |xi| of eq. 5, in DoG units (LSBs of the 8-bit Gaussian)
     edge_r: int = 10                #: eq. 6 threshold is (r+1)^2 / r
     max_moves: int = 3              #: "more than three consecutive corrections" rejects

@@ -4,9 +4,13 @@ Bit-exact specification of what ``hdl.kp`` computes from the DoG images of each 
 
 Extremum (26 neighbours). A DoG pixel ``(x, y)`` of scale ``s`` in ``1..dog_count-2`` is a candidate
 when it lies at least ``kp_border`` pixels from every edge, ``|D| >= extremum_threshold`` and ``D`` is
-*strictly* greater than all 26 neighbours in the 3x3x3 block (or, with signed DoG, strictly smaller
-than all of them). With the paper's unsigned 5-bit DoG only maxima exist (Fig. 5). The scales of one
-(x, y) are tested in parallel, as the paper's Extreme module does.
+greater than all 26 neighbours in the 3x3x3 block (or, with signed DoG, smaller than all of them).
+Ties: with ``extremum_tiebreak`` (default) ``D`` may *equal* the neighbours that come before it in
+(scale, row, column) order and must strictly exceed the later ones, so a plateau of equal 5-bit values
+yields exactly one candidate (its last point) instead of none; without it every comparison is strict.
+(5-bit DoG ties constantly: the strict test loses most blobs and halves repeatability, see README.)
+With the paper's unsigned 5-bit DoG only maxima exist (Fig. 5). The scales of one (x, y) are tested
+in parallel, as the paper's Extreme module does.
 
 Refinement (eq. 4). At the current point ``(px, py, ps)`` the derivatives are exact integers:
 ``g' = 2 * (D(+1) - D(-1))`` per axis (= 4 dD/dl) and ``H' = 4 * H`` (``4 (D(+1) + D(-1) - 2 D)`` on
@@ -75,8 +79,12 @@ def candidates(d: np.ndarray, cfg: SiftConfig):
                 if ds == dy == dx == 0:
                     continue
                 nb = d[1 + ds:n - 1 + ds, 1 + dy:h - 1 + dy, 1 + dx:w - 1 + dx]
-                gt &= mid > nb
-                lt &= mid < nb
+                if cfg.extremum_tiebreak and (ds, dy, dx) < (0, 0, 0):
+                    gt &= mid >= nb
+                    lt &= mid <= nb
+                else:
+                    gt &= mid > nb
+                    lt &= mid < nb
     ext = gt | lt if cfg.dog_signed else gt
     ext &= np.abs(mid) >= cfg.extremum_threshold
     full = np.zeros(d.shape, dtype=bool)

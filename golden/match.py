@@ -22,7 +22,13 @@ FLANN_TREES = 4       #: randomised kd-trees
 FLANN_CHECKS = 128    #: leaves examined per query; ample for a few hundred 128-D points
 
 
-def match(desc_a, desc_b, ratio: float = 0.8) -> np.ndarray:
+#: Lowe's ratio-test threshold used by default everywhere (CLI, evaluation). Stricter than Lowe's 0.8:
+#: the paper's SLAM use wants few false positives (V-A); 0.6 keeps ~14 % of features matched (the
+#: paper: 135 of 630) and the README reports 0.8 beside it.
+MATCH_RATIO = 0.6
+
+
+def match(desc_a, desc_b, ratio: float = MATCH_RATIO) -> np.ndarray:
     """Index pairs ``(i_a, i_b)`` (int array, shape (m, 2)) of matches A -> B passing the ratio test.
 
     The ratio test needs two neighbours, so when B has fewer than two descriptors nothing matches."""

@@ -174,8 +174,9 @@ class Extreme(wiring.Component):
     """The paper's Extreme module (IV-C3, Fig. 8): the 26-neighbour test of every middle scale at once.
 
     ``window[3*dy + dx]``: the ``dog_count`` DoG values of pixel (x+dx-1, y+dy-1); ``mask[s]`` is 1 when
-    scale ``s`` (1..dog_count-2) of the centre is strictly greater than all 26 neighbours (or, with
-    signed DoG, strictly smaller than all of them) and ``|D| >= extremum_threshold``. Combinational:
+    scale ``s`` (1..dog_count-2) of the centre is greater than all 26 neighbours (or, with signed DoG,
+    smaller than all of them; ties with earlier neighbours allowed when ``cfg.extremum_tiebreak``, as
+    golden) and ``|D| >= extremum_threshold``. Combinational:
     78 comparisons per scale pair direction, all in parallel.
     """
 
@@ -196,8 +197,10 @@ class Extreme(wiring.Component):
                     if ds == 0 and k == 4:
                         continue
                     v = self.window[k][s + ds]
-                    gt.append(ctr > v)
-                    lt.append(ctr < v)
+                    # golden.kp: ties allowed with the neighbours before the centre in (s, y, x) order
+                    before = cfg.extremum_tiebreak and (ds < 0 or (ds == 0 and k < 4))
+                    gt.append(ctr >= v if before else ctr > v)
+                    lt.append(ctr <= v if before else ctr < v)
             all_gt = Signal(name=f"gt{s}")
             all_lt = Signal(name=f"lt{s}")
             m.d.comb += [all_gt.eq(Cat_and(gt)), all_lt.eq(Cat_and(lt))]

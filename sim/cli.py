@@ -12,6 +12,7 @@ import sys
 import time
 
 from golden.config import ConfigError, SiftConfig
+from golden.match import MATCH_RATIO
 
 from .io import SAMPLE, UserError, check_writable, load_frames, load_image, write_json
 
@@ -183,7 +184,11 @@ def cmd_evaluate(args):
     cfg = config_from_args(args)
     if args.json:
         check_writable(args.json)
-    res = evaluate(cfg, quick=args.quick)
+    if args.quick:
+        res = evaluate(images=("coffee", "camera"), transforms=["rot30", "scale0.8", "rot30+scale0.8"], cfg=cfg,
+                       ratio=args.ratio)
+    else:
+        res = evaluate(cfg=cfg, ratio=args.ratio)
     print(format_table(res))
     if args.json:
         write_json(args.json, res)
@@ -207,7 +212,8 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("image_b")
     m.add_argument("--homography", metavar="FILE",
                    help="3x3 matrix (numpy.savetxt text) mapping A's pixels to B's: counts correct matches")
-    m.add_argument("--ratio", type=float, default=0.8, help="Lowe's ratio test threshold (default 0.8)")
+    m.add_argument("--ratio", type=float, default=MATCH_RATIO,
+                   help=f"Lowe's ratio test threshold (default {MATCH_RATIO})")
     m.add_argument("--tol", type=float, default=3.0, help="pixels within which a match is correct (default 3)")
     m.add_argument("--json", metavar="OUT")
     m.add_argument("--plot", metavar="OUT.png", help="A and B side by side with the matches (Fig. 11)")
@@ -224,6 +230,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     e = sub.add_parser("evaluate", help="golden pipeline vs OpenCV SIFT on warped photographs")
     e.add_argument("--quick", action="store_true", help="two images, three transforms")
+    e.add_argument("--ratio", type=float, default=MATCH_RATIO, help=f"ratio test threshold (default {MATCH_RATIO})")
     e.add_argument("--json", metavar="OUT")
     _add_config(e)
     e.set_defaults(func=cmd_evaluate)

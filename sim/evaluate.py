@@ -30,7 +30,7 @@ import numpy as np
 from golden.config import DEFAULT, SiftConfig
 from golden.descriptor import DEFAULT_PARAMS, DescriptorParams, describe
 from golden.features import feature_positions
-from golden.match import apply_homography, correct_matches, match
+from golden.match import MATCH_RATIO, apply_homography, correct_matches, match
 
 __all__ = ["DATA", "IMAGES", "TRANSFORMS", "load_image", "transform_pair", "golden_features",
            "opencv_features", "score_pair", "evaluate", "format_table", "bench_golden"]
@@ -97,7 +97,7 @@ def opencv_features(img: np.ndarray):
     return pts, desc
 
 
-def score_pair(pts_a, desc_a, pts_b, desc_b, H, shape, ratio=0.8, tol=3.0, margin=0.0) -> dict:
+def score_pair(pts_a, desc_a, pts_b, desc_b, H, shape, ratio=MATCH_RATIO, tol=3.0, margin=0.0) -> dict:
     """Repeatability and matching figures of one pair (see the module docstring)."""
     h, w = shape
     pa = np.asarray(pts_a, dtype=np.float64).reshape(-1, 2)
@@ -140,7 +140,7 @@ def _pool(rows: list) -> dict:
 
 
 def evaluate(images=IMAGES, transforms=None, cfg: SiftConfig = DEFAULT, params: DescriptorParams = DEFAULT_PARAMS,
-             ratio: float = 0.8, tol: float = 3.0, margin: float = 0.0, opencv: bool = True,
+             ratio: float = MATCH_RATIO, tol: float = 3.0, margin: float = 0.0, opencv: bool = True,
              progress: bool = True) -> dict:
     """Golden vs OpenCV over every (image, transform) pair.
 
