@@ -161,6 +161,121 @@ def cmd_match(args):
     return 0
 
 
+# ---------------------------------------------------------------- simulate / fifo
+BACKEND_NAMES = ("verilator", "pysim")
+
+
+def _sim_setup(args, cfg):
+    if args.backend not in BACKEND_NAMES:
+        raise UserError(f"unknown backend {args.backend!r} (choose from {', '.join(BACKEND_NAMES)})")
+    for out in (args.json, getattr(args, "vcd", None), args.plot):
+        if out:
+            check_writable(out)
+    frames, notes = load_frames(args.inputs or [str(SAMPLE)], cfg.width, cfg.height, args.frames)
+    for nt in notes:
+        if nt["resized"]:
+            print(f"{nt['input']}: resized to {cfg.width}x{cfg.height}")
+    return frames, notes
+
+
+def _run_system(args, cfg, frames):
+    from tqdm import tqdm
+
+    from .system import run_frames
+
+    bar = tqdm(total=2, desc="simulate", unit="step", leave=False, disable=getattr(args, "quiet", False))
+    bar.set_postfix_str(f"{args.backend}: {len(frames)} frame(s), building/simulating")
+    try:
+        run = run_frames(frames, cfg, backend=args.backend, vcd=getattr(args, "vcd", None))
+    except Exception as e:  # a missing simulator or a build failure is the user's environment
+        from .verilator import VerilatorBuildError, VerilatorNotFound
+        if isinstance(e, (VerilatorNotFound, VerilatorBuildError)):
+            raise UserError(f"verilator: {str(e).splitlines()[0]}") from None
+        raise
+    bar.update(2)
+    bar.close()
+    if run.stop_reason != "done":
+        raise UserError(f"simulation stopped early ({run.stop_reason}): raise the clocks' budget or check the design")
+    return run
+
+
+def cmd_simulate(args):
+    from tqdm import tqdm
+
+    from golden.descriptor import describe
+
+    from .report import feature_records, plot_features
+    from .system import compare, frame_report, golden_frames
+
+    cfg = config_from_args(args)
+    frames, notes = _sim_setup(args, cfg)
+    run = _run_system(args, cfg, frames)
+    checks = compare(run, golden_frames(frames, cfg)) if args.check else [None] * len(frames)
+    out_frames, first_recs = [], None
+    for k in tqdm(range(len(frames)), desc="descriptors", unit="frame", leave=False):
+        feats = run.features[k]
+        angles, _ = describe(run.orimag[k], feats, cfg)     # the software stage on the RTL's data
+        recs = feature_records(feats, cfg, angles)
+        first_recs = recs if first_recs is None else first_recs
+        out_frames.append(frame_report(run, k, recs, checks[k]))
+    fps = run.fps
+    for k, fr in enumerate(out_frames):
+        status = "" if checks[k] is None else (" matches golden" if checks[k]["matches_golden"]
+                                               else f" DIFFERS from golden ({checks[k]['detail']})")
+        print(f"frame {k}: {len(fr['features'])} features, FIFO max {fr['fifo_max_occupancy']}, "
+              f"dropped {fr['fifo_overflows']}{status}")
+    print(f"{args.backend}: {sum(run.cycles.values())} cycles {run.cycles} in {run.sim_s:.2f} s "
+          f"({run.cycles_per_s:,.0f} cycles/s); {fps:.1f} frames/s at the configured clocks")
+    report = {"inputs": notes, "width": cfg.width, "height": cfg.height, "backend": args.backend,
+              "frames": out_frames, "wall_s": run.wall_s, "sim_s": run.sim_s, "build_s": run.build_s,
+              "sim_cycles_per_s": run.cycles_per_s, "cycles": run.cycles,
+              "frames_per_s_at_clocks": fps, "kp_cycles": run.kp_status, "config": cfg.summary()}
+    if args.json:
+        write_json(args.json, report)
+    if args.plot:
+        plot_features(args.plot, frames[0], first_recs, title=f"frame 0: {len(first_recs)} features ({args.backend})")
+    if args.check and not all(c["matches_golden"] for c in checks):
+        print("siftrtl: RTL differs from the golden model", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _parse_depths(text, octaves):
+    try:
+        d = tuple(int(v) for v in text.split(","))
+    except ValueError:
+        raise UserError(f"--depths takes comma-separated integers, got {text!r}") from None
+    if len(d) != octaves or min(d) < 1:
+        raise UserError(f"--depths needs {octaves} depths >= 1, got {text!r}")
+    return d
+
+
+def cmd_fifo(args):
+    from .report import plot_fifo
+
+    probe = config_from_args(args)
+    depths = _parse_depths(args.depths, probe.octaves) if args.depths else probe.fifo_depths
+    cfg = config_from_args(args, fifo_depths=depths)
+    frames, notes = _sim_setup(args, cfg)
+    run = _run_system(args, cfg, frames)
+    overall = [max(fr[o] for fr in run.fifo_max) for o in range(cfg.octaves)]
+    for k in range(len(frames)):
+        print(f"frame {k}: max occupancy {run.fifo_max[k]}, overflows {run.fifo_drop[k]}")
+    print(f"depths {list(depths)}: max occupancy {overall} over {len(frames)} frame(s) "
+          f"(paper, 5 frames: 11 / 28 / 50); overflow flags {run.fifo_overflow}, dropped {run.fifo_dropped}")
+    report = {"inputs": notes, "depths": list(depths),
+              "frames": [{"max_occupancy": run.fifo_max[k], "overflows": run.fifo_drop[k]}
+                         for k in range(len(frames))],
+              "max_occupancy": overall, "max_occupancy_since_reset": run.fifo_max_total,
+              "overflow": run.fifo_overflow, "dropped": run.fifo_dropped, "backend": args.backend,
+              "paper_max_occupancy": [11, 28, 50]}
+    if args.json:
+        write_json(args.json, report)
+    if args.plot:
+        plot_fifo(args.plot, run, depths)
+    return 0
+
+
 # ---------------------------------------------------------------- bench
 def cmd_bench(args):
     cfg = config_from_args(args)
@@ -219,6 +334,26 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--plot", metavar="OUT.png", help="A and B side by side with the matches (Fig. 11)")
     _add_config(m)
     m.set_defaults(func=cmd_match)
+
+    for name, helptext in (("simulate", "cycle simulation of the whole pipeline (DoG, OriMag, Kp) on images/videos"),
+                           ("fifo", "DoG->Kp FIFO occupancy over images/videos")):
+        sp = sub.add_parser(name, help=helptext)
+        sp.add_argument("inputs", nargs="*", metavar="IMAGE_OR_VIDEO",
+                        help="images and/or videos (default: the bundled sample photograph)")
+        sp.add_argument("--backend", default="verilator", help="verilator (default) or pysim")
+        sp.add_argument("--frames", type=int, help="use at most N frames")
+        sp.add_argument("--json", metavar="OUT")
+        sp.add_argument("--plot", metavar="OUT.png",
+                        help="simulate: features on the first frame; fifo: FIFO levels over time")
+        if name == "simulate":
+            sp.add_argument("--check", action="store_true",
+                            help="compare every frame with the golden model; exit 1 on any difference")
+            sp.add_argument("--vcd", metavar="OUT.vcd", help="write a waveform")
+            sp.set_defaults(func=cmd_simulate)
+        else:
+            sp.add_argument("--depths", metavar="D0,D1,D2", help="FIFO depths (default 127,256,512)")
+            sp.set_defaults(func=cmd_fifo)
+        _add_config(sp)
 
     b = sub.add_parser("bench", help="benchmarks that print figures (golden vs OpenCV)")
     b.add_argument("what", choices=["golden"], help="golden: golden frame time vs OpenCV SIFT")

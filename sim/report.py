@@ -79,3 +79,27 @@ def plot_matches(path, img_a, img_b, pairs, correct=None, title: str = "") -> No
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
+
+
+def plot_fifo(path, run, depths) -> None:
+    """Each DoG->Kp FIFO's level over time, with its depth and maximum (a logic-analyser view)."""
+    plt = _plt()
+    tr = run.fifo_trace
+    t_ms = tr["t_s"] * 1e3
+    n = len(depths)
+    fig, axes = plt.subplots(n, 1, figsize=(9, 1.8 * n + 0.6), sharex=True, dpi=100)
+    axes = [axes] if n == 1 else list(axes)
+    for o, ax in enumerate(axes):
+        lv = tr["level"][o]
+        ax.step(t_ms, lv, where="post", lw=0.7, color="#0a84ff")
+        ax.axhline(depths[o], color="#ff3b30", lw=0.8, ls="--", label=f"depth {depths[o]}")
+        mx = int(lv.max()) if len(lv) else 0
+        ax.axhline(mx, color="#34c759", lw=0.8, ls=":", label=f"max {max(mx, run.fifo_max_total[o])}")
+        ax.set_ylabel(f"octave {o}")
+        ax.set_ylim(0, max(depths[o], mx) * 1.1 + 1)
+        ax.legend(loc="upper right", fontsize=7)
+    axes[-1].set_xlabel("time at the configured clocks (ms)")
+    fig.suptitle(f"DoG->Kp FIFO occupancy, {run.n_frames} frame(s); dropped {run.fifo_dropped}", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

@@ -41,6 +41,12 @@ class SystemRun:
     sim_s: float
     build_s: float | None
     stop_reason: str
+    frame_cycles: float = 0.0  # pixel-domain cycles per frame (steady state)
+
+    @property
+    def fps(self) -> float:
+        """Frames per second at the configured pixel clock."""
+        return self.cfg.clocks["pixel"] / self.frame_cycles if self.frame_cycles else 0.0
 
     @property
     def cycles_per_s(self) -> float:
@@ -143,6 +149,15 @@ def run_frames(frames, cfg: SiftConfig, *, backend: str = "verilator", vcd: str 
                 fifo_drop[k][o] = end - prev
                 prev = end
     kp_status = {k: int(fin[k]) for k in KP_STATUS}
+    # Frame period of the pixel domain: between successive frames' last pixels entering the DoG
+    # (includes the filters' end-of-frame flush); with one frame, the DoG block's documented period.
+    fi = np.asarray(frames_in, dtype=np.int64)
+    ends = [int(np.argmax(fi >= k + 1)) for k in range(n) if (fi >= k + 1).any()]
+    if n >= 2 and len(ends) == n:
+        frame_cycles = (ends[-1] - ends[0]) * every / (n - 1)
+    else:
+        from hdl.dog import DoGBlock
+        frame_cycles = DoGBlock(cfg).frame_cycles
     trace_levels = np.stack([res.monitors[f"fifo_level__{o}"] for o in range(cfg.octaves)])
     t_s = (np.arange(trace_levels.shape[1]) + 1) * every * period
     return SystemRun(
@@ -153,7 +168,7 @@ def run_frames(frames, cfg: SiftConfig, *, backend: str = "verilator", vcd: str 
         fifo_dropped=[int(fin[f"fifo_dropped__{o}"]) for o in range(cfg.octaves)],
         fifo_trace={"t_s": t_s, "level": trace_levels, "frames_in": frames_in},
         cycles=dict(res.cycles), kp_status=kp_status, wall_s=res.wall_s, sim_s=res.sim_s,
-        build_s=res.build_s, stop_reason=res.stop_reason)
+        build_s=res.build_s, stop_reason=res.stop_reason, frame_cycles=float(frame_cycles))
 
 
 def golden_frames(frames, cfg: SiftConfig):

@@ -1,0 +1,396 @@
+"""hdl.gauss.GaussianFilter and hdl.dog.DoGBlock against golden.dog (IV-C1, Fig. 4, Fig. 6), bit for bit,
+under pysim, through the one test shape of sim.pysim.run_streams."""
+
+from __future__ import annotations
+
+import pathlib
+
+import cv2
+import numpy as np
+import pytest
+from amaranth.hdl import ResetInserter, Signal, unsigned
+from amaranth.sim import Simulator
+from hypothesis import HealthCheck, Phase, given, settings
+from hypothesis import strategies as st
+
+from golden.config import DEFAULT, SiftConfig
+from golden.dog import decimate, gaussian, pyramid
+from hdl.dog import Decimator, DoGBlock
+from hdl.gauss import GaussianFilter
+from sim.pysim import frame_payloads, payloads_to_image, run_streams
+
+DATA = pathlib.Path(__file__).resolve().parents[1] / "sim" / "data"
+W, H = 48, 32                      # smallest even size whose third octave (12x8) still fits a 7x7 kernel
+CFG = DEFAULT.replace(width=W, height=H)
+CFG_SIGNED = CFG.replace(dog_signed=True, dog_bits=9)
+FW, FH = 20, 14                    # single-filter frames
+
+
+def coffee(w=W, h=H):
+    img = cv2.imread(str(DATA / "coffee.png"), cv2.IMREAD_GRAYSCALE)
+    assert img is not None
+    return cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
+
+
+def make_image(kind: int, seed: int, w: int, h: int) -> np.ndarray:
+    """Random test images that also reach the clamps and the DoG saturation."""
+    rng = np.random.default_rng(seed)
+    if kind == 0:
+        return rng.integers(0, 256, (h, w), dtype=np.uint8)
+    if kind == 1:                           # black/white blobs: large DoG of both signs
+        return (rng.integers(0, 2, (h, w)) * 255).astype(np.uint8)
+    yy, xx = np.mgrid[0:h, 0:w]             # smooth ramp + noise, saturating at both ends
+    return np.clip(xx * 300 // w - 20 + rng.integers(-8, 9, (h, w)), 0, 255).astype(np.uint8)
+
+
+# ------------------------------------------------------------------------------------------------
+# GaussianFilter
+
+def run_filter(kernel, frames, *, sideband=None, sides=None, cfg=DEFAULT, **kw):
+    h, w = frames[0].shape
+    dut = GaussianFilter(cfg, kernel, w, h, sideband=sideband)
+    items = []
+    for f, img in enumerate(frames):
+        pl = frame_payloads(img)
+        if sides is not None:
+            for p, s in zip(pl, sides[f].ravel()):
+                p["side"] = int(s)
+        items += pl
+    got, cycles = run_streams(dut, {dut.i: items}, {"o": (dut.o, w * h * len(frames))}, **kw)
+    outs = [got["o"][k * w * h:(k + 1) * w * h] for k in range(len(frames))]
+    return dut, outs, cycles
+
+
+@pytest.mark.parametrize("octave,scale", [(o, s) for o in range(DEFAULT.octaves) for s in range(DEFAULT.scales)])
+def test_filter_matches_golden(octave, scale):
+    """(a) every config kernel, incl. borders; two frames back to back, the second reaching the clamp."""
+    k = DEFAULT.kernels[octave][scale]
+    a = make_image(0, 10 * octave + scale, FW, FH)
+    b = make_image(1, 10 * octave + scale, FW, FH)
+    b[:, :FW // 2] = 255                     # a flat 255 area: acc*mult rounds up to the clamp
+    dut, outs, _ = run_filter(k, [a, b])
+    for img, out in zip((a, b), outs):
+        assert np.array_equal(payloads_to_image(out, FW, FH), gaussian(img, k, DEFAULT))
+
+
+def test_filter_sideband_gaps_stalls_odd_size():
+    """The sideband leaves with the output pixel of the same (x, y); gaps and stalls change nothing."""
+    w, h = 9, 7                               # odd, and the smallest legal height
+    k = DEFAULT.kernels[0][3]
+    rng = np.random.default_rng(3)
+    frames = [make_image(0, 5, w, h), make_image(2, 6, w, h)]
+    sides = [rng.integers(0, 1 << 13, (h, w)) for _ in frames]
+    for gap, stall in ((0.0, 0.0), (0.4, 0.5)):
+        _, outs, _ = run_filter(k, frames, sideband=unsigned(13), sides=sides, gap=gap, stall=stall, seed=7)
+        for img, side, out in zip(frames, sides, outs):
+            assert np.array_equal(payloads_to_image(out, w, h), gaussian(img, k, DEFAULT))
+            assert np.array_equal(payloads_to_image(out, w, h, "side"), side)
+
+
+def test_filter_timing():
+    """(f) lag 3w+11; one frame = w*h + lag cycles, also the period of back-to-back frames; resources."""
+    k = DEFAULT.kernels[0][0]
+    dut1, _, one = run_filter(k, [make_image(0, 1, FW, FH)])
+    _, _, three = run_filter(k, [make_image(0, 1, FW, FH)] * 3)
+    lag = 3 * FW + 11
+    assert dut1.lag == lag and dut1.latency == lag + 1 and dut1.cycles_per_frame == FW * FH + lag
+    # run_streams counts up to and including the cycle of the last output transfer.
+    assert one == FW * FH + lag + 1
+    assert three == 3 * (FW * FH + lag) + 1
+    # Resources as documented: 3 coefficient multipliers per pass at most, 6 line buffers of 8 bits.
+    assert dut1.multipliers == 4                       # (0, 1, 40, 144, 40, 1, 0): taps 40 and 144
+    other = GaussianFilter(DEFAULT, DEFAULT.kernels[0][3], FW, FH)    # (1, 14, 68, 115, 68, 14, 1)
+    assert other.multipliers == 6
+    # Line buffers: 6 of 8 bits, minus those of rows that only zero end taps would multiply.
+    assert other.line_buffers == 6 and other.memory_bits == 6 * 8 * FW
+    assert dut1.line_buffers == 5 and dut1.memory_bits == 5 * 8 * FW
+    narrow = GaussianFilter(DEFAULT, DEFAULT.kernels[1][0], FW, FH)           # 0 0 2 13 2 0 0
+    assert narrow.line_buffers == 4
+    side = GaussianFilter(DEFAULT, k, FW, FH, sideband=unsigned(5))
+    assert side.memory_bits == FW * (40 + 3 * 5)                           # sideband in lb0..lb2
+    for unused in (other, narrow, side):
+        unused._MustUse__silence = True      # built for their attributes only
+
+
+def test_filter_latency_first_output():
+    """(f) at full rate the first output leaves lag + 1 cycles after the first input."""
+    k = DEFAULT.kernels[0][2]
+    img = make_image(0, 2, FW, FH)
+    dut = GaussianFilter(DEFAULT, k, FW, FH)
+    seen = {}
+
+    def watch(ctx):
+        seen["n"] = seen.get("n", 0) + 1
+        if "first_out" not in seen and ctx.get(dut.o.valid) and ctx.get(dut.o.ready):
+            seen["first_out"] = seen["n"]
+
+    run_streams(dut, {dut.i: frame_payloads(img)}, {"o": (dut.o, FW * FH)}, on_cycle=watch)
+    # Input 0 transfers in cycle 0; the n-th call of watch() sees the signals of cycle n.
+    assert seen["first_out"] == dut.latency
+
+
+def _run_reset(dut, rst, in_port, items, reset_at, outputs):
+    """Dense source, always-ready sinks; ``rst`` high for the cycle in which input item ``reset_at`` is
+    offered (that item is lost). Returns what the sinks collected *after* the reset."""
+    sim = Simulator(dut)
+    sim.add_clock(1e-8)
+    got = {n: [] for n in outputs}
+    names = {n: list(p.payload.shape().members.keys()) for n, (p, _) in outputs.items()}
+
+    async def tb(ctx):
+        k, was_reset = 0, False
+        for port, _ in outputs.values():
+            ctx.set(port.ready, 1)
+        while not all(len(got[n]) >= c for n, (_, c) in outputs.items()):
+            in_reset = k == reset_at and not was_reset
+            ctx.set(in_port.payload, items[min(k, len(items) - 1)])
+            ctx.set(in_port.valid, int(k < len(items)))
+            ctx.set(rst, int(in_reset))
+            taken = ctx.get(in_port.ready) and k < len(items)
+            outs = [(ctx.get(p.valid), ctx.get(p.payload)) for p, _ in outputs.values()]
+            await ctx.tick()
+            if in_reset:
+                was_reset = True
+                k += 1
+                for lst in got.values():
+                    lst.clear()
+                continue
+            k += int(bool(taken))
+            for n, (valid, payload) in zip(outputs, outs):
+                if valid:
+                    got[n].append({f: payload[f] for f in names[n]})
+
+    sim.add_testbench(tb)
+    sim.run()
+    return got
+
+
+def test_filter_reset_mid_frame():
+    """(d) a reset in mid-frame (outputs already flowing), then a full frame: the golden result."""
+    k = DEFAULT.kernels[0][4]
+    a, b = make_image(0, 8, FW, FH), make_image(2, 9, FW, FH)
+    dut = GaussianFilter(DEFAULT, k, FW, FH)
+    rst = Signal()
+    top = ResetInserter(rst)(dut)
+    items = frame_payloads(a)[:FW * 9 + 5] + frame_payloads(b)
+    got = _run_reset(top, rst, dut.i, items, FW * 6, {"o": (dut.o, FW * FH)})
+    assert np.array_equal(payloads_to_image(got["o"], FW, FH), gaussian(b, k, DEFAULT))
+
+
+def test_filter_first_mid_frame_restarts():
+    """A `first` in mid-frame (no reset) restarts the frame; the outputs whose window was complete come
+    out first, as the golden result of the partial frame."""
+    k = DEFAULT.kernels[0][3]
+    a, b = make_image(0, 11, FW, FH), make_image(1, 12, FW, FH)
+    n = FW * 8 + 7                           # pixels of frame a fed before frame b starts
+    old = n - (3 * FW + 3)                   # old outputs whose 7x7 window had been taken
+    dut = GaussianFilter(DEFAULT, k, FW, FH)
+    got, _ = run_streams(dut, {dut.i: frame_payloads(a)[:n] + frame_payloads(b)},
+                         {"o": (dut.o, old + FW * FH)}, gap=0.2, stall=0.2, seed=3)
+    ref_a = gaussian(a, k, DEFAULT).ravel()[:old]
+    assert [p["data"] for p in got["o"][:old]] == list(ref_a)
+    assert np.array_equal(payloads_to_image(got["o"][old:], FW, FH), gaussian(b, k, DEFAULT))
+
+
+# ------------------------------------------------------------------------------------------------
+# DoGBlock
+
+def dog_outputs(cfg, dut, n_frames=1):
+    outs = {}
+    for o in range(cfg.octaves):
+        w, h = cfg.octave_size(o)
+        outs[f"dog{o}"] = (dut.dog[o], w * h * n_frames)
+        outs[f"gauss{o}"] = (dut.gauss[o], w * h * n_frames)
+    return outs
+
+
+def split_frames(cfg, got, n_frames):
+    """Per frame, per octave: (gauss image, DoG stack) from the collected payloads."""
+    res = []
+    for f in range(n_frames):
+        per = []
+        for o in range(cfg.octaves):
+            w, h = cfg.octave_size(o)
+            sl = slice(f * w * h, (f + 1) * w * h)
+            g = payloads_to_image(got[f"gauss{o}"][sl], w, h)
+            ds = np.stack([payloads_to_image([dict(p, data=int(p["data"][s])) for p in got[f"dog{o}"][sl]], w, h)
+                           for s in range(cfg.dog_count)])
+            per.append((g, ds))
+        res.append(per)
+    return res
+
+
+def run_dog(cfg, frames, **kw):
+    dut = DoGBlock(cfg)
+    items = [p for img in frames for p in frame_payloads(img)]
+    got, cycles = run_streams(dut, {dut.i: items}, dog_outputs(cfg, dut, len(frames)), **kw)
+    return dut, split_frames(cfg, got, len(frames)), cycles
+
+
+def assert_golden(cfg, img, per):
+    gs, ds = pyramid(img, cfg)
+    for o, (g, d) in enumerate(per):
+        assert np.array_equal(g, gs[o][cfg.orimag_scale]), f"gauss octave {o}"
+        for s in range(cfg.dog_count):
+            assert np.array_equal(d[s], ds[o][s]), f"DoG octave {o} scale {s}"
+
+
+@pytest.fixture(scope="module")
+def coffee_dense():
+    img = coffee()
+    return img, run_dog(CFG, [img])
+
+
+def test_dog_block_coffee(coffee_dense):
+    """(b) every DoG image and every gauss output of every octave == golden pyramid, on a photograph."""
+    img, (_, per, _) = coffee_dense
+    assert_golden(CFG, img, per[0])
+    assert per[0][0][1].max() > 0                # the photograph does exercise the DoG
+
+
+def test_dog_block_coffee_signed():
+    """(b) signed 9-bit DoG: both signs kept."""
+    img = coffee()
+    _, per, _ = run_dog(CFG_SIGNED, [img])
+    assert_golden(CFG_SIGNED, img, per[0])
+    assert per[0][0][1].min() < 0
+
+
+# No shrinking: each example is a whole-block simulation of several seconds.
+@settings(max_examples=3, deadline=None, suppress_health_check=[HealthCheck.too_slow],
+          phases=(Phase.explicit, Phase.generate))
+@given(kind=st.integers(0, 2), seed=st.integers(0, 2**31 - 1), signed=st.booleans())
+def test_dog_block_random(kind, seed, signed):
+    """(b) random images, unsigned 5-bit or signed DoG."""
+    cfg = CFG_SIGNED if signed else CFG
+    img = make_image(kind, seed, W, H)
+    _, per, _ = run_dog(cfg, [img])
+    assert_golden(cfg, img, per[0])
+
+
+def test_dog_block_back_to_back_and_timing(coffee_dense):
+    """(c) two frames back to back == two separate golden runs; (f) one frame takes frame_done_cycles,
+    each further frame frame_cycles = w*h + 3w + 11."""
+    img_a, (dut1, _, one) = coffee_dense
+    img_b = make_image(1, 4, W, H)
+    dut, per, two = run_dog(CFG, [img_a, img_b])
+    assert_golden(CFG, img_a, per[0])
+    assert_golden(CFG, img_b, per[1])
+    assert one == dut1.frame_done_cycles
+    assert two - one == dut.frame_cycles == W * H + 3 * W + 11
+
+
+def test_dog_block_reset_mid_frame():
+    """(d) reset in the middle of a frame, with outputs of octave 0 already flowing, then a full frame."""
+    img_a, img_b = make_image(1, 21, W, H), coffee()
+    dut = DoGBlock(CFG)
+    rst = Signal()
+    top = ResetInserter(rst)(dut)
+    items = frame_payloads(img_a)[:W * 20 + 3] + frame_payloads(img_b)
+    got = _run_reset(top, rst, dut.i, items, W * 20, dog_outputs(CFG, dut))
+    assert_golden(CFG, img_b, split_frames(CFG, got, 1)[0])
+
+
+def test_dog_block_gaps_and_stalls(coffee_dense):
+    """(e) random input gaps and output stalls on every output: same result as dense."""
+    img, (_, dense, _) = coffee_dense
+    _, per, _ = run_dog(CFG, [img], gap=0.3, stall=0.3, seed=5)
+    for (g0, d0), (g1, d1) in zip(dense[0], per[0]):
+        assert np.array_equal(g0, g1) and np.array_equal(d0, d1)
+
+
+def test_dog_block_odd_sizes_other_scales():
+    """Odd octave sizes (51x29 -> 26x15 -> 13x8), seed_scale 1 and orimag_scale 5 (the last filter's
+    output forked to dog and gauss); the schedule formula holds there too."""
+    cfg = DEFAULT.replace(width=51, height=29, seed_scale=1, orimag_scale=5)
+    img = make_image(2, 3, 51, 29)
+    dut, per, cycles = run_dog(cfg, [img])
+    assert_golden(cfg, img, per[0])
+    assert cycles == dut.frame_done_cycles
+
+
+def test_dog_block_two_octaves_back_to_back_stalls():
+    """Two octaves (30x30 -> 15x15), two different frames back to back, with gaps and stalls."""
+    cfg = DEFAULT.replace(width=30, height=30, octaves=2, fifo_depths=(127, 256))
+    a, b = make_image(0, 31, 30, 30), coffee(30, 30)
+    _, per, _ = run_dog(cfg, [a, b], gap=0.2, stall=0.2, seed=11)
+    assert_golden(cfg, a, per[0])
+    assert_golden(cfg, b, per[1])
+
+
+@pytest.mark.parametrize("w,h", [(7, 5), (8, 6), (9, 9)])
+def test_decimator(w, h):
+    """Even x and even y kept, markers of the ceil(w/2) x ceil(h/2) frame; three frames back to back."""
+    frames = [make_image(k % 3, k, w, h) for k in range(3)]
+    dut = Decimator(w, h)
+    ow, oh = (w + 1) // 2, (h + 1) // 2
+    # One pixel of a 4th frame, collected too, so that the source is done when the sinks are (the
+    # dropped odd rows at the end of a frame would otherwise leave it waiting when the run stops).
+    items = [p for img in frames for p in frame_payloads(img)] + frame_payloads(frames[0])[:1]
+    got, _ = run_streams(dut, {dut.i: items}, {"o": (dut.o, 3 * ow * oh + 1)}, stall=0.3, seed=w)
+    for k, img in enumerate(frames):
+        out = payloads_to_image(got["o"][k * ow * oh:(k + 1) * ow * oh], ow, oh)
+        assert np.array_equal(out, decimate(img))
+
+
+def test_dog_block_structure():
+    """Fig. 6: 18 filters and 15 subtractors, named by octave and scale; the full-size (320x240) block
+    converts to Verilog."""
+    from amaranth.back import verilog
+    dut = DoGBlock(DEFAULT)
+    assert sum(len(f) for f in dut.filters) == 18
+    text = verilog.convert(dut, name="dog_block")
+    for o in range(3):
+        for s in range(6):
+            assert f"oct{o}_gauss{s}" in text
+        for s in range(5):
+            assert f"oct{o}_dog{s}" in text
+    assert "oct0_decimate" in text and "oct1_decimate" in text and "oct2_decimate" not in text
+
+
+# ------------------------------------------------------------------------------------------------
+# bad parameters
+
+@pytest.mark.parametrize("kernel,match", [
+    ((1, 2, 3, 2, 1), "7 taps"),
+    ((2, 5, 13, 18, 13, 5, 2), "end taps"),
+    ((1, 5, 13, 18, 13, 6, 1), "symmetric"),
+    ((0, 1, -4, 9, -4, 1, 0), "0..255"),
+    ((0, 1, 4, 300, 4, 1, 0), "0..255"),
+    ((0, 0, 0, 0, 0, 0, 0), "zeros"),
+    ((0, 1, 2.0, 3, 2.0, 1, 0), "integers"),
+    (5, "sequence"),
+])
+def test_filter_bad_kernel(kernel, match):
+    with pytest.raises(ValueError, match=match):
+        GaussianFilter(DEFAULT, kernel, FW, FH)
+
+
+@pytest.mark.parametrize("w,h", [(6, 14), (20, 3), (20.0, 14)])
+def test_filter_bad_size(w, h):
+    with pytest.raises(ValueError, match="width|height"):
+        GaussianFilter(DEFAULT, DEFAULT.kernels[0][0], w, h)
+
+
+def test_dog_block_bad_parameters():
+    # A config too small for its deepest octave cannot be built at all...
+    with pytest.raises(ValueError, match="smaller than the 7-tap"):
+        SiftConfig(width=24, height=24)
+    # ...and the block checks what it receives even when the config's own checks were bypassed.
+    cfg = SiftConfig(width=W, height=H)
+    object.__setattr__(cfg, "width", 40)          # octaves 40x24, 20x12, 10x6
+    object.__setattr__(cfg, "height", 24)
+    with pytest.raises(ValueError, match="octave 2 is 10x6"):
+        DoGBlock(cfg)
+    cfg = SiftConfig(width=W, height=H)
+    bad = [list(ko) for ko in cfg.kernels]
+    bad[1][4] = (2, 5, 13, 18, 13, 5, 2)
+    cfg.__dict__["kernels"] = tuple(tuple(ko) for ko in bad)
+    with pytest.raises(ValueError, match="octave 1 scale 4: .*end taps"):
+        DoGBlock(cfg)
+    cfg = SiftConfig(width=W, height=H)
+    cfg.__dict__["kernels"] = cfg.kernels[:2]
+    with pytest.raises(ValueError, match="kernels"):
+        DoGBlock(cfg)
+    with pytest.raises(ValueError, match="SiftConfig"):
+        DoGBlock(object())
