@@ -55,6 +55,7 @@ class KpStats:
     border: int = 0
     noncandidate: int = 0
     candidate_words: int = 0
+    quick: int = 0        # non-candidates rejected from the centre's own scale values (Kp's PRE state)
     outcomes: dict = field(default_factory=lambda: {r: 0 for r in REASONS})
     solves: list = field(default_factory=list)   # number of eq. 4 solves per candidate
 
@@ -63,6 +64,17 @@ def _interior_mask(h, w, b):
     m = np.zeros((h, w), dtype=bool)
     m[b:h - b, b:w - b] = True
     return m
+
+
+def _own_pixel_scale_test(d: np.ndarray, cfg: SiftConfig) -> np.ndarray:
+    """(dog_count-2, H, W): the part of the extremum test that compares D_s only with D_(s-1) and
+    D_(s+1) of the same pixel (a necessary condition; Kp checks it first, from one word)."""
+    d = d.astype(np.int32)
+    c, lo, hi = d[1:-1], d[:-2], d[2:]
+    mx = ((c >= lo) if cfg.extremum_tiebreak else (c > lo)) & (c > hi)
+    mn = ((c <= lo) if cfg.extremum_tiebreak else (c < lo)) & (c < hi)
+    ok = (mx | mn) if cfg.dog_signed else mx
+    return ok & (np.abs(c) >= cfg.extremum_threshold)
 
 
 def candidates(d: np.ndarray, cfg: SiftConfig):
@@ -207,6 +219,7 @@ def detect_octave(d: np.ndarray, octave: int, cfg: SiftConfig):
     st = KpStats(words=h * w)
     st.border = h * w - int(_interior_mask(h, w, cfg.kp_border).sum())
     st.candidate_words = len(set(zip(y.tolist(), x.tolist())))
+    st.quick = int((_interior_mask(h, w, cfg.kp_border) & ~_own_pixel_scale_test(d, cfg).any(axis=0)).sum())
     st.noncandidate = st.words - st.border - st.candidate_words
     for k, r in enumerate(REASONS):
         st.outcomes[r] = int((reason == k).sum())

@@ -53,7 +53,12 @@ from amaranth.lib.wiring import In, Out
 from .gauss import TAPS, GaussianFilter, check_kernel
 from .layouts import dog_layout, dog_shape, pixel_stream
 
-__all__ = ["DoGBlock", "Subtractor", "Decimator"]
+__all__ = ["DoGBlock", "Subtractor", "Decimator", "frame_cycles"]
+
+
+def frame_cycles(cfg) -> int:
+    """Pixel-clock cycles per frame of back-to-back frames: octave 0's filter period ``w*h + 3*w + 11``."""
+    return cfg.width * cfg.height + 3 * cfg.width + 11
 
 
 class Subtractor(wiring.Component):
@@ -186,8 +191,7 @@ class DoGBlock(wiring.Component):
         except ValueError:
             self._MustUse__silence = True     # a half-built component is not an unused one
             raise
-        w, h = cfg.width, cfg.height
-        self.frame_cycles = w * h + 3 * w + 11
+        self.frame_cycles = frame_cycles(cfg)
         super().__init__({
             "i": In(pixel_stream(unsigned(8))),
             "dog": Out(stream.Signature(dog_layout(cfg))).array(cfg.octaves),

@@ -25,8 +25,10 @@ golden feature of that frame; the next frame starts clean.
 
 State machine (one DoG word at a time; cycles in brackets)::
 
-    IDLE   [1]  accept the word, write it to its row buffer, classify: border -> IDLE; else issue the
-                first window read
+    IDLE   [1]  accept the word, write it (and its own-pixel scale test, 3 bits) to its row buffer,
+                classify: border -> IDLE; else read the centre's stored scale test
+    PRE    [1]  no middle scale of the centre beats its own pixel's D(s-1), D(s+1) -> IDLE (non-candidate
+                without loading a window: most DoG words); else issue the first window read
     LOAD   [9]  read the 3x3 pixels (all scales) around the centre into the window registers; in the
                 last cycle the 26-neighbour test of every middle scale in parallel (the paper's Extreme
                 module, fed by the registers and the last pixel straight from the memory)
@@ -40,13 +42,16 @@ State machine (one DoG word at a time; cycles in brackets)::
     CHECK  [6]  eq. 5 dot product and eq. 6-7 products (4 steps + 2 latency), then contrast and edge
     EMIT   [1+] the feature on ``o`` (waits for ``o.ready``)
 
-Cycles per DoG word (``KP_CYCLES``; measured by the tests): border 1, non-candidate 10 (IDLE +
-LOAD). A candidate word costs ``10 + sum(check) + 1`` (the last NEXT finds the mask empty), plus a 10-cycle
+Cycles per DoG word (``KP_CYCLES``; measured by the tests): border 1, non-candidate 2 (IDLE + PRE)
+or 11 (IDLE + PRE + LOAD) when its window had to be tested. A candidate word costs ``11 + sum(check) + 1`` (the last NEXT finds the mask empty), plus a 10-cycle
 window reload before a further candidate scale when the previous one moved in x/y. One stability check
 (one candidate scale): 12 when singular, 21 when rejected at its first DECIDE (moves / border / window),
 27 when rejected by contrast or edge, 28 when kept, each x/y move +30 (reload + solve), a scale-only move
-+20. So one scale kept without a move is a 39-cycle word and the worst single-scale word (three x/y
-moves, kept) 129; the paper reports 4 / 9 / 44-132.
++20. So one scale kept without a move is a 40-cycle word and the worst single-scale word (three x/y
+moves, kept) 130; the paper reports 4 / 9 / 44-132. PRE exists because the end-of-frame flush of the
+three DoG cascades delivers all octaves' last rows at once (1 word per pixel clock each): at 10 cycles
+per word that needs 30 Kp cycles per pixel clock, more than the 21.7 available, and octave 2's FIFO
+overflowed at 512; with PRE the average word costs about 3 cycles.
 
 Arithmetic (widths derived from ``cfg`` by propagating worst-case bounds through the schedule, see
 :func:`kp_widths`): with ``M = dog_max - dog_min``: ``|g'| <= 2M``, ``|H'| <= 8M`` on the diagonal and
@@ -130,14 +135,15 @@ CHECK_PROGRAM = _steps(
 #: Cycle costs of the state machine (see the module docstring); the tests measure them.
 KP_CYCLES = {
     "border": 1,             # IDLE
-    "noncand": 10,           # IDLE (accept, first read) + LOAD (8 more reads, 26-neighbour test)
+    "quick": 2,              # IDLE + PRE: the centre fails its own-pixel scale test at every scale
+    "noncand": 11,           # IDLE + PRE + LOAD (9 reads, 26-neighbour test)
     "check_singular": 12,    # NEXT + DERIV + SOLVE
     "check_reject": 21,      # ... + DIV + DECIDE (moves / border / window at the first solve)
     "check_contrast": 27,    # ... + CHECK (contrast / edge reject, no move)
     "check_keep": 28,        # ... + EMIT (accepted, no move, no output stall)
     "move_xy": 30,           # LOAD + DERIV + SOLVE + DIV + DECIDE per x/y move
     "move_s": 20,            # DERIV + SOLVE + DIV + DECIDE per scale-only move
-    "cand_keep": 39,         # noncand + check_keep + the final NEXT: one scale kept, no move
+    "cand_keep": 40,         # noncand + check_keep + the final NEXT: one scale kept, no move
 }
 KP_CYCLES["check_max"] = KP_CYCLES["check_keep"] + 3 * KP_CYCLES["move_xy"]
 
@@ -288,7 +294,7 @@ class Kp(wiring.Component):
             "i": In(stream.Signature(arbiter_layout(cfg.octaves, dog_layout(cfg)))),
             "o": Out(stream.Signature(feature_layout(cfg))),
             "busy": Out(1),
-            "words_border": Out(32), "words_noncand": Out(32), "words_cand": Out(32),
+            "words_border": Out(32), "words_noncand": Out(32), "words_cand": Out(32), "words_quick": Out(32),
             "cycles_border": Out(32), "cycles_noncand": Out(32), "cycles_cand": Out(32),
             "cand_cycles_min": Out(16, init=0xFFFF), "cand_cycles_max": Out(16),
             "check_cycles_min": Out(16, init=0xFFFF), "check_cycles_max": Out(16),
@@ -312,13 +318,18 @@ class Kp(wiring.Component):
         R_ = {r: k for k, r in enumerate(REASONS)}
 
         # ---------------- row buffers ----------------
-        rps, wps, bases = [], [], []
+        rps, wps, bases, prps, pwps = [], [], [], [], []
         for o, (w, h) in enumerate(sizes):
             mem = Memory(shape=word_shape, depth=R * w, init=[])
             m.submodules[f"rows{o}"] = mem
             rps.append(mem.read_port(domain="sync"))
             wps.append(mem.write_port(domain="sync"))
             bases.append(Array(Const(k * w, range(R * w)) for k in range(R)))
+            # Per word, which middle scales beat their own pixel's scale neighbours (see PRE)
+            pmem = Memory(shape=unsigned(n - 2), depth=R * w, init=[])
+            m.submodules[f"pre{o}"] = pmem
+            prps.append(pmem.read_port(domain="sync"))
+            pwps.append(pmem.write_port(domain="sync"))
 
         # ---------------- per-octave position ----------------
         xs = [Signal(range(w + 1), name=f"x{o}") for o, (w, _) in enumerate(sizes)]
@@ -351,6 +362,19 @@ class Kp(wiring.Component):
         interior = Signal()        # its centre (x, y - L) is a candidate position
         accept = Signal()
         m.d.comb += accept.eq(self.i.valid & self.i.ready)
+        # PRE: the 26-neighbour test of scale s includes D_s against D_(s-1) and D_(s+1) of the same pixel,
+        # which the incoming word holds itself; store that necessary condition with the word, so a
+        # centre failing it at every middle scale is rejected from one read, without loading its window.
+        pre_in = Signal(n - 2)
+        for s_ in range(1, n - 1):
+            c_, lo_, hi_ = word.data[s_], word.data[s_ - 1], word.data[s_ + 1]
+            mag_ = Mux(c_ < 0, -c_, c_) if cfg.dog_signed else c_
+            ge_ = (c_ >= lo_) if cfg.extremum_tiebreak else (c_ > lo_)
+            le_ = (c_ <= lo_) if cfg.extremum_tiebreak else (c_ < lo_)
+            mx_ = ge_ & (c_ > hi_)
+            mn_ = le_ & (c_ < hi_)
+            m.d.comb += pre_in[s_ - 1].eq((mag_ >= cfg.extremum_threshold) & ((mx_ | mn_) if cfg.dog_signed else mx_))
+        c_slot = Signal(range(R))      # row slot of the centre (x, y - L) of the incoming word
         with m.Switch(i_oc):
             for o, (w, h) in enumerate(sizes):
                 with m.Case(o):
@@ -362,7 +386,10 @@ class Kp(wiring.Component):
                     m.d.comb += interior.eq(cur_ok & (cur_x >= b) & (cur_x <= w - 1 - b)
                                             & (cur_y >= b + L) & (cur_y <= h - 1 - b + L))
                     m.d.comb += [wps[o].addr.eq(bases[o][cur_slot] + cur_x), wps[o].data.eq(word.data),
-                                 wps[o].en.eq(accept & cur_ok)]
+                                 wps[o].en.eq(accept & cur_ok),
+                                 pwps[o].addr.eq(bases[o][cur_slot] + cur_x), pwps[o].data.eq(pre_in),
+                                 pwps[o].en.eq(accept & cur_ok),
+                                 prps[o].addr.eq(bases[o][c_slot] + cur_x)]
                     with m.If(accept & cur_ok):
                         m.d.sync += synced[o].eq(1)
                         with m.If(word.eol):
@@ -394,6 +421,12 @@ class Kp(wiring.Component):
         in_slot = Signal(range(R))
         m.d.comb += in_slot.eq(Mux(cur_slot >= L + 1, cur_slot - (L + 1), cur_slot + R - (L + 1)))
         rd_idle = Signal()
+        m.d.comb += c_slot.eq(Mux(cur_slot >= L, cur_slot - L, cur_slot + R - L))
+        pre_rd = Signal(n - 2)
+        with m.Switch(oc):
+            for o in range(nocts):
+                with m.Case(o):
+                    m.d.comb += pre_rd.eq(prps[o].data)
         for o in range(nocts):
             m.d.comb += rps[o].addr.eq(Mux(rd_idle, bases[o][in_slot] + cur_x - 1, bases[o][ld_slot] + ld_col))
         with m.Switch(oc):
@@ -583,11 +616,22 @@ class Kp(wiring.Component):
                                  pslot.eq(Mux(cur_slot >= L, cur_slot - L, cur_slot + R - L)),
                                  wcyc.eq(1), ld_k.eq(1)]
                     with m.If(interior):
-                        m.d.sync += [load_then_deriv.eq(0), win_centre.eq(1), cls.eq(1)]
-                        m.next = "LOAD"
+                        m.d.sync += [load_then_deriv.eq(0), win_centre.eq(1), cls.eq(1), ld_k.eq(0)]
+                        m.next = "PRE"
                     with m.Else():
                         m.d.sync += [self.words_border.eq(self.words_border + 1),
                                      self.cycles_border.eq(self.cycles_border + 1)]
+
+            with m.State("PRE"):
+                # the centre's stored scale test; meanwhile ld_k = 0 addresses the window's first pixel
+                with m.If(pre_rd == 0):
+                    m.d.comb += word_done.eq(1)
+                    m.d.sync += [self.words_noncand.eq(self.words_noncand + 1),
+                                 self.words_quick.eq(self.words_quick + 1)]
+                    m.next = "IDLE"
+                with m.Else():
+                    m.d.sync += ld_k.eq(1)
+                    m.next = "LOAD"
 
             with m.State("LOAD"):
                 m.d.sync += ld_k.eq(ld_k + 1)
@@ -730,7 +774,7 @@ class KpBlock(wiring.Component):
     """
 
     FIFO_MONITORS = ("level", "max_level", "max_level_total", "overflow", "dropped")
-    KP_STATUS = ("busy", "words_border", "words_noncand", "words_cand", "cycles_border", "cycles_noncand",
+    KP_STATUS = ("busy", "words_border", "words_noncand", "words_quick", "words_cand", "cycles_border", "cycles_noncand",
                  "cycles_cand", "cand_cycles_min", "cand_cycles_max", "check_cycles_min", "check_cycles_max",
                  "outcomes")
 

@@ -156,8 +156,8 @@ def run_frames(frames, cfg: SiftConfig, *, backend: str = "verilator", vcd: str 
     if n >= 2 and len(ends) == n:
         frame_cycles = (ends[-1] - ends[0]) * every / (n - 1)
     else:
-        from hdl.dog import DoGBlock
-        frame_cycles = DoGBlock(cfg).frame_cycles
+        from hdl.dog import frame_cycles as dog_frame_cycles
+        frame_cycles = dog_frame_cycles(cfg)
     trace_levels = np.stack([res.monitors[f"fifo_level__{o}"] for o in range(cfg.octaves)])
     t_s = (np.arange(trace_levels.shape[1]) + 1) * every * period
     return SystemRun(

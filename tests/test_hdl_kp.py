@@ -58,7 +58,7 @@ def sort_golden(f):
     return np.sort(f, order=["octave", "y", "x", "scale"]) if len(f) else f
 
 
-STATUS = ("words_border", "words_noncand", "words_cand", "cycles_border", "cycles_noncand", "cycles_cand",
+STATUS = ("words_border", "words_noncand", "words_quick", "words_cand", "cycles_border", "cycles_noncand", "cycles_cand",
           "cand_cycles_min", "cand_cycles_max", "check_cycles_min", "check_cycles_max")
 
 
@@ -146,6 +146,7 @@ def check_frame(cfg, dogs, seed=0, stall=0.0):
     assert st["words_border"] == sum(s.border for s in stats)
     assert st["words_noncand"] == sum(s.noncandidate for s in stats)
     assert st["words_cand"] == sum(s.candidate_words for s in stats)
+    assert st["words_quick"] == sum(s.quick for s in stats)
     assert st["outcomes"] == golden_outcomes(dogs, cfg), st["outcomes"]
     return st
 
@@ -157,7 +158,8 @@ def test_photo_bit_exact():
     st = check_frame(cfg, dogs, seed=1)
     # Constant cycle costs of the documented state machine.
     assert st["cycles_border"] == KP_CYCLES["border"] * st["words_border"]
-    assert st["cycles_noncand"] == KP_CYCLES["noncand"] * st["words_noncand"]
+    assert st["cycles_noncand"] == (KP_CYCLES["noncand"] * (st["words_noncand"] - st["words_quick"])
+                                    + KP_CYCLES["quick"] * st["words_quick"])
     assert st["check_cycles_min"] >= KP_CYCLES["check_singular"]
     assert st["cand_cycles_max"] >= KP_CYCLES["cand_keep"]
 
@@ -230,7 +232,8 @@ def test_every_decision_path():
     assert np.array_equal(got, sort_golden(gold))
     assert st["outcomes"] == seen
     assert st["cycles_border"] == KP_CYCLES["border"] * st["words_border"]
-    assert st["cycles_noncand"] == KP_CYCLES["noncand"] * st["words_noncand"]
+    assert st["cycles_noncand"] == (KP_CYCLES["noncand"] * (st["words_noncand"] - st["words_quick"])
+                                    + KP_CYCLES["quick"] * st["words_quick"])
     assert st["check_cycles_min"] == KP_CYCLES["check_singular"]
     # a point kept after three x/y moves: check_keep + 3 * move_xy
     assert st["check_cycles_max"] == KP_CYCLES["check_max"]
