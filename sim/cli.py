@@ -289,7 +289,36 @@ def cmd_bench(args):
         if args.json:
             write_json(args.json, r)
         return 0
+    if args.what == "sim":
+        return _bench_sim(args, cfg)
     raise UserError(f"unknown benchmark {args.what!r}")
+
+
+def _bench_sim(args, cfg):
+    """The same whole design on the same frame under Verilator (full frame) and pysim (capped)."""
+    from hdl.top import SiftTop, port_domains
+
+    from .backends import bench
+    from .pysim import frame_packed
+    from .system import run_frames
+
+    frame, _ = load_image(args.image or str(SAMPLE), cfg.width, cfg.height)
+    run = run_frames([frame], cfg, backend="verilator")
+    print(f"verilator full frame {cfg.width}x{cfg.height}: {run.sim_s:.2f} s simulation loop, "
+          f"{run.wall_s:.2f} s wall incl. Verilog/harness I/O (build {run.build_s:.1f} s), "
+          f"{sum(run.cycles.values())} cycles {run.cycles}")
+    sizes = [cfg.octave_size(o) for o in range(cfg.octaves)]
+    outputs = {f"orimag__{o}": w * h for o, (w, h) in enumerate(sizes)}
+    outputs["features"] = None
+    top = SiftTop(cfg)
+    rates = bench(top, {"i": frame_packed(frame)}, outputs, cfg.clocks, port_domains=port_domains(cfg),
+                  pysim_max_cycles=args.pysim_cycles, busy="busy")
+    r = {"verilator_cycles_per_s": rates.get("verilator"), "pysim_cycles_per_s": rates.get("pysim"),
+         "ratio": rates.get("ratio"), "verilator_frame_sim_s": run.sim_s, "verilator_frame_wall_s": run.wall_s,
+         "frame": f"{cfg.width}x{cfg.height}", "pysim_cycles": args.pysim_cycles}
+    if args.json:
+        write_json(args.json, r)
+    return 0
 
 
 # ---------------------------------------------------------------- evaluate
@@ -355,10 +384,13 @@ def build_parser() -> argparse.ArgumentParser:
             sp.set_defaults(func=cmd_fifo)
         _add_config(sp)
 
-    b = sub.add_parser("bench", help="benchmarks that print figures (golden vs OpenCV)")
-    b.add_argument("what", choices=["golden"], help="golden: golden frame time vs OpenCV SIFT")
+    b = sub.add_parser("bench", help="benchmarks that print figures (golden vs OpenCV; Verilator vs pysim)")
+    b.add_argument("what", choices=["golden", "sim"],
+                   help="golden: golden frame time vs OpenCV SIFT; sim: Verilator vs pysim on the whole design")
     b.add_argument("image", nargs="?")
     b.add_argument("--repeats", type=int, default=5)
+    b.add_argument("--pysim-cycles", type=int, default=20000,
+                   help="sim: cycles (per domain, at most) of the capped pysim run (default 20000)")
     b.add_argument("--json", metavar="OUT")
     _add_config(b)
     b.set_defaults(func=cmd_bench)
