@@ -44,7 +44,7 @@ __all__ = ["SiftTop", "top_feature_layout", "PORT_DOMAINS", "KP_STATUS"]
 
 #: Kp's cycle-accounting outputs re-exported by the top level (kp domain).
 KP_STATUS = ("words_border", "words_noncand", "words_quick", "words_cand", "cycles_border", "cycles_noncand", "cycles_cand",
-             "check_cycles_min", "check_cycles_max")
+             "cand_cycles_min", "cand_cycles_max", "check_cycles_min", "check_cycles_max")
 FRAME_BITS = 8
 
 
