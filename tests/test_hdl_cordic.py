@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 
 import numpy as np
 import pytest
@@ -15,6 +14,8 @@ from golden.config import DEFAULT
 from golden.orimag import cordic
 from hdl.cordic import Cordic
 from sim.pysim import run_streams
+
+from .conftest import needs_verilator
 
 
 def run_cordic(pairs, cfg=DEFAULT, runner=run_streams, **kw):
@@ -116,13 +117,7 @@ def test_random_2000_standin_for_exhaustive():
 
 def test_exhaustive_verilator():
     """All 261121 (dx, dy) in [-255, 255]^2 under Verilator (about 15 s, plus a cached 10 s build)."""
-    if importlib.util.find_spec("sim.verilator") is None:
-        pytest.skip("needs the Verilator backend (sim/verilator.py)")
-    from sim.verilator import VerilatorNotFound, find_verilator
-    try:
-        find_verilator()
-    except VerilatorNotFound as e:
-        pytest.skip(f"needs the Verilator backend (sim/verilator.py): {e}")
+    needs_verilator()
     cycles = check_cordic_exhaustive(backend_runner("verilator"))
     assert cycles // 261121 == 21
 

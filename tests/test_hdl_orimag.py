@@ -18,6 +18,8 @@ from hdl.layouts import orimag_layout, pixel_layout
 from hdl.orimag import Gradient, OriMag, _RoundRobin, _tag_layout, orimag_budget
 from sim.pysim import frame_payloads, payloads_to_image, run_streams
 
+from .conftest import needs_verilator
+
 DATA = Path(__file__).resolve().parent.parent / "sim" / "data"
 #: 48x32 input: octaves 48x32, 24x16, 12x8; kp_border lowered so the config accepts 8 rows in octave 2.
 SMALL = DEFAULT.replace(width=48, height=32, kp_border=2)
@@ -270,14 +272,7 @@ def test_verilog_converts_and_memory_bits():
 
 
 def _verilator_or_skip():
-    import importlib.util
-    if importlib.util.find_spec("sim.verilator") is None:
-        pytest.skip("needs the Verilator backend (sim/verilator.py)")
-    from sim.verilator import VerilatorNotFound, find_verilator
-    try:
-        find_verilator()
-    except VerilatorNotFound as e:
-        pytest.skip(f"needs the Verilator backend (sim/verilator.py): {e}")
+    needs_verilator()
 
 
 def _packed_frame(img) -> list[int]:
