@@ -133,6 +133,9 @@ def atomic_output(path, mode="w"):
     os.close(fd)
     try:
         yield tmp
+        um = os.umask(0)
+        os.umask(um)
+        os.chmod(tmp, 0o666 & ~um)   # mkstemp makes 0600; give the file the permissions open() would
         os.replace(tmp, p)
     finally:
         if os.path.exists(tmp):
