@@ -342,6 +342,7 @@ def cmd_evaluate(args):
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="siftrtl", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="cmd", required=True, metavar="SUBCOMMAND")
+    from synth.cli import add_parsers as add_synth_parsers
 
     g = sub.add_parser("golden", help="features of one image from the bit-exact golden model")
     g.add_argument("image", nargs="?", help="image file (default: the bundled sample photograph)")
@@ -401,6 +402,10 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--json", metavar="OUT")
     _add_config(e)
     e.set_defaults(func=cmd_evaluate)
+
+    from .reproduce import add_parsers as _reproduce_parsers
+    _reproduce_parsers(sub)
+    add_synth_parsers(sub)
     return p
 
 

@@ -1,0 +1,82 @@
+"""``siftrtl reproduce --quick`` and tiny ``siftrtl sweep`` runs (Verilator; builds: 64x48 default depths,
+320x240 default, 64x48 with 8-word FIFOs)."""
+
+import json
+
+import pytest
+
+from sim.cli import main
+
+STABLE_KEYS = ("fifo_max_occupancy", "kp_cycles", "cordic_cycles_per_pixel", "correct_match_rate",
+               "opencv_correct_match_rate", "fps", "paper")
+
+
+def test_reproduce_quick(tmp_path, capsys):
+    out = tmp_path / "rep"
+    assert main(["reproduce", "--quick", "--out", str(out)]) == 0
+    md = (out / "report.md").read_text()
+    assert "QUICK RUN" in md and "Table I" in md
+    r = json.loads((out / "report.json").read_text())
+    for k in STABLE_KEYS:
+        assert k in r, k
+    assert r["quick"] is True
+    assert len(r["fifo_max_occupancy"]) == 3 and all(v > 0 for v in r["fifo_max_occupancy"])
+    assert r["fifo_dropped"] == [0, 0, 0]
+    kp = r["kp_cycles"]
+    assert kp["border"] == 1 and 1 < kp["noncandidate"] < 11
+    assert 0 < kp["stability_min"] <= kp["stability_max"] <= kp["stability_max_design"]
+    assert r["cordic_cycles_per_pixel"] == 21
+    for key in ("correct_match_rate", "opencv_correct_match_rate"):
+        for ratio in ("0.6", "0.8"):
+            assert 0.0 <= r[key][ratio] <= 1.0
+    assert r["correct_match_rate"]["0.6"] > 0.5
+    assert r["fps"]["320x240"] >= 30.0 and r["throughput"]["320x240"]["realtime"]
+    assert r["rtl_equals_golden_all"] is True
+    assert r["paper"]["fifo_max_occupancy"] == [11, 28, 50]
+    # signed 9-bit DoG finds more features than unsigned 5-bit (Fig. 5)
+    acc = r["accuracy"]
+    assert acc["fig5: 9-bit signed"]["golden"]["features_per_frame"] > acc["fig5: 5-bit unsigned"]["golden"]["features_per_frame"]
+    for png in ("fifo.png", "matches.png", "dog_octave0.png", "ablations.png"):
+        assert (out / png).stat().st_size > 1000
+
+
+def test_sweep_fifo_depth_tiny(tmp_path):
+    out = tmp_path / "sw"
+    assert main(["sweep", "fifo-depth", "--depths", "127:256:512,8", "--size", "64x48", "--pixel-hz", "2304000",
+                 "--out", str(out)]) == 0
+    r = json.loads((out / "sweep_fifo_depth.json").read_text())
+    assert [p["depths"] for p in r["points"]] == [[127, 256, 512], [8, 8, 8]]
+    assert len(r["frames"]) == 8 and r["worst_image"] in r["per_image_need"]
+    big, small = r["points"]
+    assert big["dropped"] == [0, 0, 0] and not any(big["overflow"])
+    assert all(m <= 8 for m in small["max_occupancy"])
+    assert r["reference_depths"] == [127, 256, 512]
+    assert sum(r["worst_need"]) >= sum(r["photo_need"])
+    assert (out / "sweep_fifo_depth.png").stat().st_size > 1000
+
+
+def test_sweep_dog_bits_tiny(tmp_path):
+    out = tmp_path / "sb"
+    assert main(["sweep", "dog-bits", "--bits", "5,s9", "--quick", "--size", "64x48", "--out", str(out)]) == 0
+    r = json.loads((out / "sweep_dog_bits.json").read_text())
+    assert [(p["bits"], p["signed"]) for p in r["points"]] == [(5, False), (9, True)]
+    for p in r["points"]:
+        assert 0.0 <= p["correct_rate"] <= 1.0 and p["features_per_frame"] > 0
+    assert (out / "sweep_dog_bits.png").stat().st_size > 1000
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["reproduce", "--out", "{file}/sub"], "--out"),
+    (["reproduce", "--quick", "--workers", "0", "--out", "{tmp}/o"], "--workers"),
+    (["sweep", "fifo-depth", "--depths", "12,x", "--out", "{tmp}/o"], "--depths"),
+    (["sweep", "fifo-depth", "--depths", "1:2", "--out", "{tmp}/o"], "--depths"),
+    (["sweep", "dog-bits", "--workers", "-1", "--out", "{tmp}/o"], "--workers"),
+    (["sweep", "dog-bits", "--bits", "12", "--out", "{tmp}/o"], "--bits"),
+])
+def test_bad_input(tmp_path, capsys, argv, needle):
+    f = tmp_path / "afile"
+    f.write_text("x")
+    argv = [a.format(file=f, tmp=tmp_path) for a in argv]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("siftrtl: error:") and needle in err[0], err
