@@ -506,14 +506,55 @@ def build(verilog_text: str, harness: str, *, trace: bool = False, cache_dir=Non
 # run
 
 
-def emit_verilog(component) -> str:
+class _ResetlessClocks:
+    """Wrap ``component`` so that its domains are defined here, reset-less, clocked from input ports.
+
+    Amaranth gives an undefined domain a reset input, and its Verilog computes every register's next
+    value combinationally from that reset; Verilator then re-evaluates all that logic on every
+    ``eval()`` (its input-combinational region), which cost ~80 % of the simulation time. When the
+    plan asserts no reset (``reset_cycles == 0``) the reset is constant 0, so removing it changes
+    nothing but the speed; the ports keep the names ``<domain>_clk``.
+    """
+
+    def __new__(cls, component, domains):
+        from amaranth.hdl import ClockDomain, ClockSignal, Module
+        from amaranth.lib import wiring
+        from amaranth.lib.wiring import In
+
+        clk_names = {d: ("clk" if d == "sync" else f"{d}_clk") for d in domains}
+        members = dict(component.signature.members)
+        for n in clk_names.values():
+            members[n] = In(1)
+
+        class Wrapper(wiring.Component):
+            def elaborate(self, platform):
+                m = Module()
+                m.submodules.dut = component
+                for d, n in clk_names.items():
+                    m.domains += ClockDomain(d, reset_less=True)
+                    m.d.comb += ClockSignal(d).eq(getattr(self, n))
+                outer = {tuple(p): v for p, _, v in self.signature.flatten(self)}
+                for path, member, inner in component.signature.flatten(component):
+                    if member.flow == wiring.In:
+                        m.d.comb += inner.eq(outer[tuple(path)])
+                    else:
+                        m.d.comb += outer[tuple(path)].eq(inner)
+                return m
+
+        return Wrapper(wiring.Signature(members))
+
+
+def emit_verilog(component, domains=None) -> str:
+    """Verilog of ``component`` as top; with ``domains`` (no reset used), clocked reset-less."""
+    if domains:
+        component = _ResetlessClocks(component, domains)
     from amaranth.back import verilog
     return verilog.convert(component, name="top", emit_src=False)
 
 
 def run_plan(plan, vcd: str | None = None, cache_dir=None, build_jobs=None) -> SimResult:
     t_start = time.perf_counter()
-    text = emit_verilog(plan.component)
+    text = emit_verilog(plan.component, [d.name for d in plan.domains] if plan.reset_cycles == 0 else None)
     ports = verilog_ports(text)
     members = set(flat_members(plan.component))
     clocked = {"clk" if d.name == "sync" else f"{d.name}_clk" for d in plan.domains}
