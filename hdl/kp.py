@@ -774,6 +774,7 @@ class KpBlock(wiring.Component):
     """
 
     FIFO_MONITORS = ("level", "max_level", "max_level_total", "overflow", "dropped")
+    FRAME_BITS = 8
     KP_STATUS = ("busy", "words_border", "words_noncand", "words_quick", "words_cand", "cycles_border", "cycles_noncand",
                  "cycles_cand", "cand_cycles_min", "cand_cycles_max", "check_cycles_min", "check_cycles_max",
                  "outcomes")
@@ -783,6 +784,7 @@ class KpBlock(wiring.Component):
         from .arbiter import LowestFirstArbiter
         from .kpfifo import KpFifo
         self.cfg = cfg
+        self.kp_domain = kp_domain
         self.fifos = [KpFifo(cfg, d, w_domain=pixel_domain, r_domain=kp_domain) for d in cfg.fifo_depths]
         self.arbiter = DomainRenamer(kp_domain)(LowestFirstArbiter(cfg.octaves, dog_layout(cfg)))
         self.core = Kp(cfg)
@@ -799,6 +801,11 @@ class KpBlock(wiring.Component):
         for name in self.KP_STATUS:
             members[name] = Out(self.core.signature.members[name].shape,
                                 init=self.core.signature.members[name].init)
+        # Per octave: the number (mod 2**FRAME_BITS) of the frame Kp is working on -- the count of
+        # `first` words of that octave it has accepted, minus one. Kp finishes a word (emitting its
+        # features) before it accepts the next, so ``frame[o]`` tags every feature of octave o.
+        members["frame"] = Out(data.ArrayLayout(unsigned(self.FRAME_BITS), cfg.octaves),
+                               init=[(1 << self.FRAME_BITS) - 1] * cfg.octaves)
         super().__init__(members)
 
     def elaborate(self, platform):
@@ -815,6 +822,11 @@ class KpBlock(wiring.Component):
         wiring.connect(m, self.core.o, wiring.flipped(self.o))
         for name in self.KP_STATUS:
             m.d.comb += getattr(self, name).eq(getattr(self.core, name))
+        ki = self.core.i
+        with m.If(ki.valid & ki.ready & ki.payload.payload.first):
+            for o in range(self.cfg.octaves):
+                with m.If(ki.payload.index == o):
+                    m.d[self.kp_domain] += self.frame[o].eq(self.frame[o] + 1)
         return m
 
 

@@ -3,7 +3,8 @@
 ::
 
     i (pixel) ─► dog ─┬─ gauss[o] ─► gx_fifo[o] (AsyncFIFO) ─► orimag ─► orimag[o] (orimag domain: FIFOs A/B/C)
-                      └─ dog[o] ──► kp_fifo[o] (KpFifo 127/256/512, drops when full) ─► arbiter ─► kp ─► features (kp domain: FIFO D)
+                      └─ dog[o] ──► kp_block: fifo[o] (KpFifo 127/256/512, drops when full) ─► arbiter ─► kp
+                                                                              ─► features (kp domain: FIFO D)
 
 Domains (submodules only use ``sync`` and are renamed; this module uses them and leaves their
 definition to whoever instantiates it): ``pixel`` (camera and DoG,
@@ -17,9 +18,7 @@ definition to whoever instantiates it): ``pixel`` (camera and DoG,
   one is full its words are dropped, its sticky ``fifo_overflow[o]`` is set and ``fifo_dropped[o]``
   counts them (see :mod:`hdl.kpfifo`).
 * ``features`` carries :func:`~hdl.layouts.feature_layout` plus ``frame``: the number (mod 256) of the
-  frame the feature belongs to. Kp accepts a word, finishes it (emitting its features) and only then
-  accepts the next, so the frame of a feature of octave o is the count of ``first`` words of octave o
-  Kp has accepted, minus one.
+  frame the feature belongs to (``KpBlock.frame`` of its octave).
 * Status outputs: FIFO monitors (pixel domain), ``frames_in`` (pixel domain: frames whose last pixel
   the DoG accepted) and Kp's cycle-accounting counters (kp domain).
 """
@@ -33,19 +32,16 @@ from amaranth.lib.wiring import In, Out
 
 from golden.config import SiftConfig
 
-from .arbiter import LowestFirstArbiter
 from .dog import DoGBlock
-from .kp import Kp
-from .kpfifo import KpFifo
-from .layouts import dog_layout, feature_layout, orimag_layout, pixel_layout, pixel_stream
+from .kp import KpBlock
+from .layouts import feature_layout, orimag_layout, pixel_layout, pixel_stream
 from .orimag import OriMag
 
 __all__ = ["SiftTop", "top_feature_layout", "PORT_DOMAINS", "KP_STATUS"]
 
 #: Kp's cycle-accounting outputs re-exported by the top level (kp domain).
-KP_STATUS = ("words_border", "words_noncand", "words_quick", "words_cand", "cycles_border", "cycles_noncand", "cycles_cand",
-             "cand_cycles_min", "cand_cycles_max", "check_cycles_min", "check_cycles_max")
-FRAME_BITS = 8
+KP_STATUS = tuple(n for n in KpBlock.KP_STATUS if n not in ("busy", "outcomes"))
+FRAME_BITS = KpBlock.FRAME_BITS
 
 
 def top_feature_layout(cfg) -> data.StructLayout:
@@ -104,8 +100,8 @@ class SiftTop(wiring.Component):
 
         m.submodules.dog = dog = DomainRenamer("pixel")(DoGBlock(cfg))
         m.submodules.orimag = orimag = DomainRenamer("orimag")(OriMag(cfg))
-        m.submodules.arbiter = arb = DomainRenamer("kp")(LowestFirstArbiter(cfg.octaves, dog_layout(cfg)))
-        m.submodules.kp = kp = DomainRenamer("kp")(Kp(cfg))
+        # DoG->Kp FIFOs (pixel -> kp, drop when full, never back-pressure), arbiter and Kp
+        m.submodules.kp_block = kpb = KpBlock(cfg, pixel_domain="pixel", kp_domain="kp")
 
         wiring.connect(m, wiring.flipped(self.i), dog.i)
         for o in range(cfg.octaves):
@@ -118,36 +114,25 @@ class SiftTop(wiring.Component):
                          orimag.i[o].payload.eq(gx.r_data), orimag.i[o].valid.eq(gx.r_rdy),
                          gx.r_en.eq(orimag.i[o].ready)]
             wiring.connect(m, orimag.o[o], wiring.flipped(self.orimag[o]))
-            # pixel -> kp: the DoG words of octave o (drops when full, never back-pressures).
-            kf = KpFifo(cfg, cfg.fifo_depths[o])
-            m.submodules[f"kp_fifo{o}"] = kf
-            wiring.connect(m, dog.dog[o], kf.i)
-            wiring.connect(m, kf.o, arb.i[o])
-            m.d.comb += [self._port(f"fifo_level__{o}").eq(kf.level),
-                         self._port(f"fifo_max__{o}").eq(kf.max_level),
-                         self._port(f"fifo_max_total__{o}").eq(kf.max_level_total),
-                         self._port(f"fifo_overflow__{o}").eq(kf.overflow),
-                         self._port(f"fifo_dropped__{o}").eq(kf.dropped)]
+            wiring.connect(m, dog.dog[o], kpb.i[o])
+            m.d.comb += [self._port(f"fifo_level__{o}").eq(kpb.fifo_level[o]),
+                         self._port(f"fifo_max__{o}").eq(kpb.fifo_max_level[o]),
+                         self._port(f"fifo_max_total__{o}").eq(kpb.fifo_max_level_total[o]),
+                         self._port(f"fifo_overflow__{o}").eq(kpb.fifo_overflow[o]),
+                         self._port(f"fifo_dropped__{o}").eq(kpb.fifo_dropped[o])]
             with m.If(dog.dog[o].valid & dog.dog[o].ready & dog.dog[o].payload.first):
                 m.d.pixel += self._port(f"fifo_frame__{o}").eq(self._port(f"fifo_frame__{o}") + 1)
-        wiring.connect(m, arb.o, kp.i)
-        m.d.comb += self.busy.eq(kp.busy | arb.o.valid
-                                 | Cat(*[m.submodules[f"kp_fifo{o}"].level != 0 for o in range(cfg.octaves)]).any())
         for n in KP_STATUS:
-            m.d.comb += self._port(n).eq(getattr(kp, n))
+            m.d.comb += self._port(n).eq(getattr(kpb, n))
+        m.d.comb += self.busy.eq(kpb.busy | Cat(*[kpb.fifo_level[o] != 0 for o in range(cfg.octaves)]).any())
 
-        # Frame tag of each feature: count of `first` words of its octave accepted by Kp, minus one.
-        frame = [Signal(FRAME_BITS, name=f"kp_frame{o}", init=(1 << FRAME_BITS) - 1) for o in range(cfg.octaves)]
-        with m.If(kp.i.valid & kp.i.ready & kp.i.payload.payload.first):
-            for o in range(cfg.octaves):
-                with m.If(kp.i.payload.index == o):
-                    m.d.kp += frame[o].eq(frame[o] + 1)
+        # Frame tag of each feature (see KpBlock.frame).
         cur = Signal(FRAME_BITS)
         for o in range(cfg.octaves):
-            with m.If(kp.o.payload.octave == o):
-                m.d.comb += cur.eq(frame[o])
-        m.d.comb += [self.features.payload.feature.eq(kp.o.payload), self.features.payload.frame.eq(cur),
-                     self.features.valid.eq(kp.o.valid), kp.o.ready.eq(self.features.ready)]
+            with m.If(kpb.o.payload.octave == o):
+                m.d.comb += cur.eq(kpb.frame[o])
+        m.d.comb += [self.features.payload.feature.eq(kpb.o.payload), self.features.payload.frame.eq(cur),
+                     self.features.valid.eq(kpb.o.valid), kpb.o.ready.eq(self.features.ready)]
 
         with m.If(self.i.valid & self.i.ready & self.i.payload.last):
             m.d.pixel += self.frames_in.eq(self.frames_in + 1)
