@@ -252,6 +252,7 @@ def _parse_depths(text, octaves):
 
 def cmd_fifo(args):
     from .report import plot_fifo
+    from .reproduce import PAPER
 
     probe = config_from_args(args)
     depths = _parse_depths(args.depths, probe.octaves) if args.depths else probe.fifo_depths
@@ -262,13 +263,13 @@ def cmd_fifo(args):
     for k in range(len(frames)):
         print(f"frame {k}: max occupancy {run.fifo_max[k]}, overflows {run.fifo_drop[k]}")
     print(f"depths {list(depths)}: max occupancy {overall} over {len(frames)} frame(s) "
-          f"(paper, 5 frames: 11 / 28 / 50); overflow flags {run.fifo_overflow}, dropped {run.fifo_dropped}")
+          f"(paper, 5 frames: {' / '.join(map(str, PAPER['fifo_max_occupancy']))}); overflow flags {run.fifo_overflow}, dropped {run.fifo_dropped}")
     report = {"inputs": notes, "depths": list(depths),
               "frames": [{"max_occupancy": run.fifo_max[k], "overflows": run.fifo_drop[k]}
                          for k in range(len(frames))],
               "max_occupancy": overall, "max_occupancy_since_reset": run.fifo_max_total,
               "overflow": run.fifo_overflow, "dropped": run.fifo_dropped, "backend": args.backend,
-              "paper_max_occupancy": [11, 28, 50]}
+              "paper_max_occupancy": PAPER["fifo_max_occupancy"]}
     if args.json:
         write_json(args.json, report)
     if args.plot:
