@@ -300,19 +300,16 @@ def _bench_sim(args, cfg):
     from hdl.top import SiftTop, port_domains
 
     from .backends import bench
-    from .pysim import frame_packed
-    from .system import run_frames
+    from .system import run_frames, stimulus
 
     frame, _ = load_image(args.image or str(SAMPLE), cfg.width, cfg.height)
     run = run_frames([frame], cfg, backend="verilator")
     print(f"verilator full frame {cfg.width}x{cfg.height}: {run.sim_s:.2f} s simulation loop, "
           f"{run.wall_s:.2f} s wall incl. Verilog/harness I/O (build {run.build_s:.1f} s), "
           f"{sum(run.cycles.values())} cycles {run.cycles}")
-    sizes = [cfg.octave_size(o) for o in range(cfg.octaves)]
-    outputs = {f"orimag__{o}": w * h for o, (w, h) in enumerate(sizes)}
-    outputs["features"] = None
+    words, outputs = stimulus([frame], cfg)
     top = SiftTop(cfg)
-    rates = bench(top, {"i": frame_packed(frame)}, outputs, cfg.clocks, port_domains=port_domains(cfg),
+    rates = bench(top, {"i": words}, outputs, cfg.clocks, port_domains=port_domains(cfg),
                   pysim_max_cycles=args.pysim_cycles, busy="busy")
     r = {"verilator_cycles_per_s": rates.get("verilator"), "pysim_cycles_per_s": rates.get("pysim"),
          "ratio": rates.get("ratio"), "verilator_frame_sim_s": run.sim_s, "verilator_frame_wall_s": run.wall_s,

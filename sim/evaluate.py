@@ -32,11 +32,12 @@ from golden.descriptor import DEFAULT_PARAMS, DescriptorParams, describe
 from golden.features import feature_positions
 from golden.match import MATCH_RATIO, apply_homography, correct_matches, match
 
+from .io import DATA, PHOTOS
+
 __all__ = ["DATA", "IMAGES", "TRANSFORMS", "load_image", "transform_pair", "golden_features",
            "opencv_features", "score_pair", "evaluate", "format_table", "bench_golden"]
 
-DATA = Path(__file__).resolve().parent / "data"
-IMAGES = ("coffee", "camera", "astronaut", "chelsea", "coins")
+IMAGES = PHOTOS
 #: name -> (rotation in degrees, counter-clockwise as displayed; scale), both about the image centre.
 TRANSFORMS = {
     "rot15": (15.0, 1.0),

@@ -15,18 +15,41 @@ import tempfile
 
 import numpy as np
 
-__all__ = ["UserError", "MIN_INPUT_SIDE", "SAMPLE", "load_image", "load_frames", "write_json",
-           "atomic_output", "check_writable", "to_grey_frame"]
+__all__ = ["UserError", "MIN_INPUT_SIDE", "DATA", "SAMPLE", "PHOTOS", "bundled", "resize_frame", "load_image",
+           "load_frames", "write_json", "atomic_output", "check_writable", "to_grey_frame"]
 
 #: Images smaller than this (either side) are rejected rather than blown up to the frame size.
 MIN_INPUT_SIDE = 16
 DATA = pathlib.Path(__file__).resolve().parent / "data"
 SAMPLE = DATA / "coffee.png"
+#: The bundled photographs of the evaluation, the FIFO measurements and the system tests.
+PHOTOS = ("coffee", "camera", "astronaut", "chelsea", "coins")
 VIDEO_EXT = {".avi", ".mp4", ".mkv", ".mov", ".webm", ".mpg", ".mpeg", ".m4v", ".wmv"}
 
 
 class UserError(Exception):
     """Bad input from the user: printed as one line, exit code 2."""
+
+
+def resize_frame(img: np.ndarray, width: int, height: int) -> np.ndarray:
+    """``img`` at ``width`` x ``height``: INTER_AREA when shrinking, INTER_LINEAR when enlarging."""
+    import cv2
+
+    h, w = img.shape[:2]
+    if (w, h) == (width, height):
+        return np.ascontiguousarray(img)
+    interp = cv2.INTER_AREA if w > width or h > height else cv2.INTER_LINEAR
+    return cv2.resize(img, (width, height), interpolation=interp)
+
+
+def bundled(name: str, size=None) -> np.ndarray:
+    """The bundled grey photograph ``sim/data/<name>.png``, resized to ``size`` = (w, h) if given."""
+    import cv2
+
+    img = cv2.imread(str(DATA / f"{name}.png"), cv2.IMREAD_GRAYSCALE)
+    if img is None:
+        raise UserError(f"{DATA / name}.png: cannot read the bundled photograph")
+    return img if size is None else resize_frame(img, *size)
 
 
 def to_grey_frame(img: np.ndarray, width: int, height: int, what: str = "image"):
@@ -50,10 +73,7 @@ def to_grey_frame(img: np.ndarray, width: int, height: int, what: str = "image")
     h, w = img.shape
     if min(h, w) < MIN_INPUT_SIDE:
         raise UserError(f"{what}: {w}x{h} is too small (each side must be at least {MIN_INPUT_SIDE} pixels)")
-    if (w, h) == (width, height):
-        return np.ascontiguousarray(img), False
-    interp = cv2.INTER_AREA if w > width or h > height else cv2.INTER_LINEAR
-    return cv2.resize(img, (width, height), interpolation=interp), True
+    return resize_frame(img, width, height), (w, h) != (width, height)
 
 
 def load_image(path, width: int, height: int):

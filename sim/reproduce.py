@@ -31,11 +31,10 @@ import numpy as np
 from golden.config import SiftConfig
 from golden.match import MATCH_RATIO
 
-from .io import DATA, UserError, check_writable, to_grey_frame, write_json
+from .io import PHOTOS, UserError, bundled, check_writable, write_json
 
 __all__ = ["add_parsers", "cmd_reproduce", "cmd_sweep", "PAPER", "table1", "worst_case_frames"]
 
-PHOTOS = ("coffee", "camera", "astronaut", "chelsea", "coins")
 
 #: The paper's figures (Bonato et al. 2008), for the side-by-side tables.
 PAPER = {
@@ -63,11 +62,7 @@ KEYPOINT_FRACTION, FEATURE_FRACTION = 0.01, 0.05
 
 # ---------------------------------------------------------------- inputs
 def photo(name: str, w: int, h: int) -> np.ndarray:
-    import cv2
-    img = cv2.imread(str(DATA / f"{name}.png"), cv2.IMREAD_GRAYSCALE)
-    if img is None:
-        raise UserError(f"{DATA / name}.png: cannot read the bundled photograph")
-    return to_grey_frame(img, w, h, name)[0]
+    return bundled(name, (w, h))
 
 
 def worst_case_frames(w: int, h: int, seed: int = 0) -> dict:

@@ -10,14 +10,13 @@ the cycles of each clock domain. ``compare(run, golden_frames)`` checks them wit
 from __future__ import annotations
 
 import dataclasses
-import time
 
 import numpy as np
 
 from golden.config import SiftConfig
 from golden.features import FEATURE_DTYPE
 
-__all__ = ["SystemRun", "run_frames", "compare", "golden_frames", "frame_report"]
+__all__ = ["SystemRun", "stimulus", "run_frames", "compare", "golden_frames", "frame_report"]
 
 FEATURE_FIELDS = ("octave", "scale", "x", "y", "off_x", "off_y", "off_s", "contrast", "moves")
 
@@ -58,6 +57,18 @@ def _signed(v: np.ndarray, bits: int) -> np.ndarray:
     return np.where(v >= 1 << (bits - 1), v - (1 << bits), v)
 
 
+def stimulus(frames, cfg: SiftConfig):
+    """``(camera words, outputs)`` for :func:`sim.backends.simulate` of :class:`hdl.top.SiftTop`: the
+    frames packed back to back, every OriMag pixel expected, features until the design is idle."""
+    from .pysim import frame_packed
+
+    words = np.concatenate([frame_packed(np.asarray(f, dtype=np.uint8)) for f in frames])
+    outputs = {f"orimag__{o}": len(frames) * w * h
+               for o, (w, h) in enumerate(cfg.octave_size(o) for o in range(cfg.octaves))}
+    outputs["features"] = None
+    return words, outputs
+
+
 def run_frames(frames, cfg: SiftConfig, *, backend: str = "verilator", vcd: str | None = None,
                monitor_every: int | None = None, gap: float = 0.0, seed: int = 0,
                max_cycles: int | None = None) -> SystemRun:
@@ -68,15 +79,12 @@ def run_frames(frames, cfg: SiftConfig, *, backend: str = "verilator", vcd: str 
     from hdl.top import KP_STATUS, SiftTop, port_domains
 
     from .backends import simulate
-    from .pysim import frame_packed
 
     frames = [np.asarray(f, dtype=np.uint8) for f in frames]
     n = len(frames)
     top = SiftTop(cfg)
-    words = np.concatenate([frame_packed(f) for f in frames])
+    words, outputs = stimulus(frames, cfg)
     sizes = [cfg.octave_size(o) for o in range(cfg.octaves)]
-    outputs = {f"orimag__{o}": n * w * h for o, (w, h) in enumerate(sizes)}
-    outputs["features"] = None
     mons = ([f"fifo_level__{o}" for o in range(cfg.octaves)] + [f"fifo_max__{o}" for o in range(cfg.octaves)]
             + [f"fifo_max_total__{o}" for o in range(cfg.octaves)]
             + [f"fifo_overflow__{o}" for o in range(cfg.octaves)]

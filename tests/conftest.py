@@ -1,20 +1,7 @@
-import pathlib
-
-import cv2
-import numpy as np
 import pytest
 
-DATA = pathlib.Path(__file__).resolve().parents[1] / "sim" / "data"
-PHOTOS = ("coffee", "camera", "astronaut", "chelsea", "coins")
-
-
-def photo(name: str, size=None) -> np.ndarray:
-    """A bundled 320x240 grey photograph, optionally resized (INTER_AREA) to ``size`` = (w, h)."""
-    img = cv2.imread(str(DATA / f"{name}.png"), cv2.IMREAD_GRAYSCALE)
-    assert img is not None, name
-    if size is not None and tuple(size) != (img.shape[1], img.shape[0]):
-        img = cv2.resize(img, tuple(size), interpolation=cv2.INTER_AREA)
-    return img
+from sim.io import DATA, PHOTOS  # noqa: F401  (re-exported for the tests)
+from sim.io import bundled as photo  # a bundled grey photograph, optionally resized to (w, h)
 
 
 @pytest.fixture(scope="session")

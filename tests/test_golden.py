@@ -12,6 +12,8 @@ from golden.kp import REASONS, candidates, detect, refine
 from golden.orimag import cordic, gradients, orimag_pyramid
 from golden.pipeline import run
 
+from .conftest import photo
+
 #: Largest |golden - float| of a Gaussian image inside its valid region, in 8-bit LSBs, when the
 #: float reference uses the same (normalised) integer kernels: one rounding per pass, not compounding.
 GAUSS_BOUND = 2.0
@@ -222,7 +224,7 @@ def test_each_rejection_path_is_reachable():
 
 
 def test_switches_of_fig2():
-    img = cv2.imread(str(__import__("tests.conftest", fromlist=["DATA"]).DATA / "coffee.png"), 0)
+    img = photo("coffee")
     base = run(img, DEFAULT).features
     norefine = run(img, DEFAULT.replace(refine=False)).features
     nostab = run(img, DEFAULT.replace(stability=False)).features

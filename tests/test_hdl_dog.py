@@ -3,9 +3,7 @@ under pysim, through the one test shape of sim.pysim.run_streams."""
 
 from __future__ import annotations
 
-import pathlib
 
-import cv2
 import numpy as np
 import pytest
 from amaranth.hdl import ResetInserter, Signal, unsigned
@@ -19,7 +17,8 @@ from hdl.dog import Decimator, DoGBlock
 from hdl.gauss import GaussianFilter
 from sim.pysim import frame_payloads, payloads_to_image, run_streams
 
-DATA = pathlib.Path(__file__).resolve().parents[1] / "sim" / "data"
+from .conftest import photo
+
 W, H = 48, 32                      # smallest even size whose third octave (12x8) still fits a 7x7 kernel
 CFG = DEFAULT.replace(width=W, height=H)
 CFG_SIGNED = CFG.replace(dog_signed=True, dog_bits=9)
@@ -27,9 +26,7 @@ FW, FH = 20, 14                    # single-filter frames
 
 
 def coffee(w=W, h=H):
-    img = cv2.imread(str(DATA / "coffee.png"), cv2.IMREAD_GRAYSCALE)
-    assert img is not None
-    return cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
+    return photo("coffee", (w, h))
 
 
 def make_image(kind: int, seed: int, w: int, h: int) -> np.ndarray:

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-from pathlib import Path
 
-import cv2
 import numpy as np
 import pytest
 from amaranth.back import verilog
@@ -18,9 +16,8 @@ from hdl.layouts import orimag_layout, pixel_layout
 from hdl.orimag import Gradient, OriMag, _RoundRobin, _tag_layout, orimag_budget
 from sim.pysim import frame_payloads, payloads_to_image, run_streams
 
-from .conftest import needs_verilator
+from .conftest import needs_verilator, photo
 
-DATA = Path(__file__).resolve().parent.parent / "sim" / "data"
 #: 48x32 input: octaves 48x32, 24x16, 12x8; kp_border lowered so the config accepts 8 rows in octave 2.
 SMALL = DEFAULT.replace(width=48, height=32, kp_border=2)
 
@@ -175,8 +172,7 @@ def run_orimag(cfg, octave_frames, **kw):
 
 
 def coffee_small():
-    img = cv2.imread(str(DATA / "coffee.png"), cv2.IMREAD_GRAYSCALE)
-    return cv2.resize(img, (SMALL.width, SMALL.height), interpolation=cv2.INTER_AREA)
+    return photo("coffee", (SMALL.width, SMALL.height))
 
 
 def test_orimag_coffee_equals_golden():
@@ -317,9 +313,8 @@ def test_orimag_full_frames_verilator():
     from sim.backends import simulate
     cfg = DEFAULT
     imgs = []
-    for name in ("coffee.png", "camera.png"):
-        g = cv2.imread(str(DATA / name), cv2.IMREAD_GRAYSCALE)
-        imgs.append(cv2.resize(g, (cfg.width, cfg.height), interpolation=cv2.INTER_AREA))
+    for name in ("coffee", "camera"):
+        imgs.append(photo(name, (cfg.width, cfg.height)))
     gauss = [pyramid(im, cfg)[0] for im in imgs]
     inputs, outputs = {}, {}
     for n in range(cfg.octaves):
