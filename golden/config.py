@@ -72,8 +72,12 @@ class SiftConfig:
     seed_scale: int = 2             #: G index (of octave n) decimated by 2 to feed octave n+1
     orimag_scale: int = 2           #: G index per octave sent to OriMag (configuration 12)
     # --- DoG (IV-C1, Fig. 5) ---
-    dog_bits: int = 5               #: 5 = the paper's unsigned 5-bit; with dog_signed, 9 is lossless
+    dog_bits: int = 5               #: 5 = the paper's unsigned 5-bit; with dog_signed, 9 + dog_frac_bits is lossless
     dog_signed: bool = False
+    #: Fraction bits of the DoG LSB: the subtractors take each column pass's result rounded to
+    #: ``8 + dog_frac_bits`` bits (the cascade, line buffers and OriMag keep 8-bit pixels), so one DoG
+    #: LSB is ``2**-dog_frac_bits`` grey levels. 1 = half a grey level (README, "Design choices").
+    dog_frac_bits: int = 1
     # --- OriMag (IV-C2) ---
     cordic_iterations: int = 5
     cordic_int_bits: int = 11
@@ -87,7 +91,7 @@ class SiftConfig:
     kp_border: int = 5              #: DoG pixels closer than this to an edge are "border" (no test)
     extremum_threshold: int = 1     #: |D| must reach this before the 26-neighbour test
     extremum_tiebreak: bool = True  #: equal to earlier neighbours allowed (one candidate per plateau)
-    contrast_threshold: float = 3.0  #: |xi| of eq. 5, in DoG units (LSBs of the 8-bit Gaussian)
+    contrast_threshold: float = 3.0  #: |xi| of eq. 5, in DoG LSBs (2**-dog_frac_bits grey levels)
     edge_r: int = 10                #: eq. 6 threshold is (r+1)^2 / r
     max_moves: int = 3              #: "more than three consecutive corrections" rejects
     window_rows: int = 1            #: refinement may move at most this many rows from the candidate
@@ -118,10 +122,13 @@ class SiftConfig:
              f"seed_scale must be in 0..{self.intervals - 1} (its blur halved must stay below sigma0), "
              f"got {self.seed_scale}")
         need(0 <= self.orimag_scale < self.scales, f"orimag_scale must be in 0..{self.scales - 1}")
+        need(isinstance(self.dog_frac_bits, (int, np.integer)) and not isinstance(self.dog_frac_bits, bool)
+             and 0 <= self.dog_frac_bits <= 4, f"dog_frac_bits must be an integer in 0..4, got {self.dog_frac_bits!r}")
+        top = 8 + self.dog_frac_bits       # width of a fine Gaussian pixel; a difference needs one more
         if self.dog_signed:
-            need(2 <= self.dog_bits <= 9, f"signed dog_bits must be 2..9, got {self.dog_bits}")
+            need(2 <= self.dog_bits <= top + 1, f"signed dog_bits must be 2..{top + 1}, got {self.dog_bits}")
         else:
-            need(1 <= self.dog_bits <= 8, f"unsigned dog_bits must be 1..8, got {self.dog_bits}")
+            need(1 <= self.dog_bits <= top, f"unsigned dog_bits must be 1..{top}, got {self.dog_bits}")
         need(len(self.fifo_depths) == self.octaves,
              f"fifo_depths needs one depth per octave ({self.octaves}), got {list(self.fifo_depths)}")
         for d in self.fifo_depths:

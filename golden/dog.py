@@ -10,8 +10,14 @@ Bit-exact specification of what ``hdl.dog`` computes.
   rows for the column pass) the pass outputs its centre tap unchanged. So every image keeps the input
   size and the DoG is exactly 0 on a 3-pixel frame (Kp treats ``kp_border`` pixels as border).
 * Cascade (eq. 1-2): ``G0 = K0 * I``, ``G(s+1) = K(s+1) * G(s)``.
-* DoG (eq. 3): ``D_s = G(s+1) - G(s)``; unsigned mode keeps ``clip(D, 0, 2**bits-1)`` (negative
-  differences dropped, Fig. 5), signed mode clips to the signed range of ``dog_bits``.
+* Fine Gaussian (``f = cfg.dog_frac_bits``): the column pass also rounds its accumulator to
+  ``8 + f`` bits, ``F = min((acc*mult + 2**(shift-1-f)) >> (shift-f), 255 * 2**f)`` (where the
+  column window does not fit, ``F`` is the centre tap times ``2**f``). ``F`` only feeds the DoG
+  subtractors; the cascade, the line buffers, OriMag and the decimator see the 8-bit ``G``. With
+  ``f = 0``, ``F = G``.
+* DoG (eq. 3): ``D_s = F(s+1) - F(s)``, in units of ``2**-f`` grey levels; unsigned mode keeps
+  ``clip(D, 0, 2**bits-1)`` (negative differences dropped, Fig. 5), signed mode clips to the
+  signed range of ``dog_bits``.
 * Octave n+1's input is ``G[seed_scale]`` of octave n, decimated: pixels at even x and even y.
 """
 
@@ -21,48 +27,63 @@ import numpy as np
 
 from .config import SiftConfig
 
-__all__ = ["gauss_pass", "gaussian", "octave_cascade", "dog", "decimate", "pyramid"]
+__all__ = ["gauss_pass", "gaussian", "gaussian_fine", "octave_cascade", "dog", "decimate", "pyramid"]
 
 
-def gauss_pass(img: np.ndarray, kernel, cfg: SiftConfig, axis: int) -> np.ndarray:
-    """One 1-D pass along ``axis`` (1 = along a row, 0 = along a column) of an 8-bit image."""
+def gauss_pass(img: np.ndarray, kernel, cfg: SiftConfig, axis: int, frac: int = 0) -> np.ndarray:
+    """One 1-D pass along ``axis`` (1 = along a row, 0 = along a column) of an 8-bit image.
+
+    ``frac = 0``: the 8-bit result (uint8). ``frac > 0``: the same pass rounded to ``frac`` more
+    bits, ``8 + frac`` bits in units of ``2**-frac`` (int64; border pixels are the centre tap
+    times ``2**frac``)."""
     src = np.asarray(img, dtype=np.int64)
     r = len(kernel) // 2
     n = src.shape[axis]
-    out = src.copy()
-    if n < len(kernel):
-        return out.astype(np.uint8)
-    acc = np.zeros_like(np.take(src, range(r, n - r), axis=axis))
-    for j, k in enumerate(kernel):
-        if k:
-            acc += k * np.take(src, range(j, n - 2 * r + j), axis=axis)
-    mult, shift = cfg.norm(kernel)
-    res = np.minimum((acc * mult + (1 << (shift - 1))) >> shift, 255)
-    idx = [slice(None)] * src.ndim
-    idx[axis] = slice(r, n - r)
-    out[tuple(idx)] = res
-    return out.astype(np.uint8)
+    out = src << frac
+    if n >= len(kernel):
+        acc = np.zeros_like(np.take(src, range(r, n - r), axis=axis))
+        for j, k in enumerate(kernel):
+            if k:
+                acc += k * np.take(src, range(j, n - 2 * r + j), axis=axis)
+        mult, shift = cfg.norm(kernel)
+        res = np.minimum((acc * mult + (1 << (shift - 1 - frac))) >> (shift - frac), 255 << frac)
+        idx = [slice(None)] * src.ndim
+        idx[axis] = slice(r, n - r)
+        out[tuple(idx)] = res
+    return out.astype(np.uint8) if frac == 0 else out
 
 
 def gaussian(img: np.ndarray, kernel, cfg: SiftConfig) -> np.ndarray:
-    """Separable Gaussian: row pass, then column pass."""
+    """Separable Gaussian: row pass, then column pass (8-bit)."""
     return gauss_pass(gauss_pass(img, kernel, cfg, axis=1), kernel, cfg, axis=0)
 
 
-def octave_cascade(img: np.ndarray, octave: int, cfg: SiftConfig) -> np.ndarray:
-    """The ``scales`` Gaussian images of one octave, shape (scales, H, W), uint8."""
-    g = []
+def gaussian_fine(img: np.ndarray, kernel, cfg: SiftConfig):
+    """``(G, F)``: the 8-bit Gaussian and the column pass's ``8 + dog_frac_bits``-bit result (int64)."""
+    row = gauss_pass(img, kernel, cfg, axis=1)
+    g = gauss_pass(row, kernel, cfg, axis=0)
+    f = cfg.dog_frac_bits
+    return g, (gauss_pass(row, kernel, cfg, axis=0, frac=f) if f else g.astype(np.int64))
+
+
+def octave_cascade(img: np.ndarray, octave: int, cfg: SiftConfig, fine: bool = False):
+    """The ``scales`` Gaussian images of one octave, shape (scales, H, W), uint8; with ``fine=True``
+    the pair ``(G, F)``, ``F`` the fine images of :func:`gaussian_fine` (int64)."""
+    g, fs = [], []
     cur = np.asarray(img, dtype=np.uint8)
     for k in cfg.kernels[octave]:
-        cur = gaussian(cur, k, cfg)
+        cur, f = gaussian_fine(cur, k, cfg)
         g.append(cur)
-    return np.stack(g)
+        fs.append(f)
+    return (np.stack(g), np.stack(fs)) if fine else np.stack(g)
 
 
-def dog(gauss: np.ndarray, cfg: SiftConfig) -> np.ndarray:
-    """DoG images (scales-1, H, W) from the cascade; int16, clipped to the configured width."""
-    d = gauss[1:].astype(np.int16) - gauss[:-1].astype(np.int16)
-    return np.clip(d, cfg.dog_min, cfg.dog_max).astype(np.int16)
+def dog(fine: np.ndarray, cfg: SiftConfig) -> np.ndarray:
+    """DoG images (scales-1, H, W) from an octave's fine Gaussians (``octave_cascade(...,
+    fine=True)[1]``; with ``dog_frac_bits = 0`` the 8-bit images); int16, clipped to the configured
+    width."""
+    f = np.asarray(fine, dtype=np.int64)
+    return np.clip(f[1:] - f[:-1], cfg.dog_min, cfg.dog_max).astype(np.int16)
 
 
 def decimate(img: np.ndarray) -> np.ndarray:
@@ -78,8 +99,8 @@ def pyramid(img: np.ndarray, cfg: SiftConfig):
     gs, ds = [], []
     cur = img
     for o in range(cfg.octaves):
-        g = octave_cascade(cur, o, cfg)
+        g, f = octave_cascade(cur, o, cfg, fine=True)
         gs.append(g)
-        ds.append(dog(g, cfg))
+        ds.append(dog(f, cfg))
         cur = decimate(g[cfg.seed_scale])
     return gs, ds

@@ -10,13 +10,18 @@ Bit-exact with ``golden.dog.pyramid``. Per octave ``o`` (``cfg.octave_size(o)``)
                    (G1-G0)   (G2-G1)    ... dog4 = G5-G4 at gauss5's output
 
 * Cascade (eq. 1-2): ``oct{o}_gauss{s}`` filters G(s-1) with ``cfg.kernels[o][s]``.
-* Alignment without delay lines: filter s+1 carries, as its sideband (see ``hdl.gauss``), its own
-  input pixel G(s) and the DoG values D_0..D_(s-1) computed so far. At its output, G(s+1) and G(s)
-  of the same (x, y) meet, so ``oct{o}_dog{s}`` subtracts them combinationally and D_s joins the
-  next filter's sideband. The last filter's output therefore carries all ``dog_count`` values of one
-  pixel: one DoG->Kp word (``hdl.layouts.dog_layout``). Filter s (s >= 1) widens its first 3 line
-  buffers by ``8 + dog_bits*(s-1)`` sideband bits: exactly the storage that aligning the scales
-  needs (a 3-row delay of everything that must meet at the cascade's end).
+* Fine Gaussians: every filter also outputs its column pass rounded to ``8 + f`` bits,
+  ``f = cfg.dog_frac_bits`` (``fine`` in ``hdl.gauss``; golden ``gaussian_fine``), and the
+  subtractors work on those: one DoG LSB is ``2**-f`` grey levels. The cascade, the line buffers,
+  OriMag and the decimator see the 8-bit pixels. With ``f = 0`` the subtractors take the 8-bit G.
+* Alignment without delay lines: filter s+1 carries, as its sideband (see ``hdl.gauss``), the fine
+  value F(s) of its own input pixel and the DoG values D_0..D_(s-1) computed so far. At its output,
+  F(s+1) and F(s) of the same (x, y) meet, so ``oct{o}_dog{s}`` subtracts them combinationally and
+  D_s joins the next filter's sideband. The last filter's output therefore carries all
+  ``dog_count`` values of one pixel: one DoG->Kp word (``hdl.layouts.dog_layout``). Filter s
+  (s >= 1) widens its first 3 line buffers by ``8 + f + dog_bits*(s-1)`` sideband bits: exactly
+  the storage that aligning the scales needs (a 3-row delay of everything that must meet at the
+  cascade's end).
 * Memory at the default 320x240, 3 octaves, 5-bit DoG: 97 line buffers (6 per filter, fewer for
   the kernels with zero end taps, see ``hdl.gauss``), 145 920 bits of Gaussian rows + 151 200 bits
   of sideband = 297 120 bits (:attr:`DoGBlock.memory_bits`; 119 M4K + 34 M512 by
@@ -62,15 +67,18 @@ def frame_cycles(cfg) -> int:
 
 
 class Subtractor(wiring.Component):
-    """One DoG subtractor (eq. 3): ``d = clip(a - b, cfg.dog_min, cfg.dog_max)``, combinational."""
+    """One DoG subtractor (eq. 3): ``d = clip(a - b, cfg.dog_min, cfg.dog_max)``, combinational, on
+    fine Gaussian pixels of ``8 + cfg.dog_frac_bits`` bits."""
 
     def __init__(self, cfg):
         self.cfg = cfg
-        super().__init__({"a": In(unsigned(8)), "b": In(unsigned(8)), "d": Out(dog_shape(cfg))})
+        self.in_bits = 8 + cfg.dog_frac_bits
+        super().__init__({"a": In(unsigned(self.in_bits)), "b": In(unsigned(self.in_bits)),
+                          "d": Out(dog_shape(cfg))})
 
     def elaborate(self, platform):
         m = Module()
-        diff = Signal(signed(9))       # u8 - u8: lossless in 9 signed bits
+        diff = Signal(signed(self.in_bits + 1))       # u(n) - u(n): lossless in n+1 signed bits
         m.d.comb += diff.eq(self.a - self.b)
         lo, hi = self.cfg.dog_min, self.cfg.dog_max
         # Saturate on purpose: the 5-bit unsigned DoG drops negative differences (Fig. 5).
@@ -201,7 +209,8 @@ class DoGBlock(wiring.Component):
         self.filters = []
         for o in range(cfg.octaves):
             ow, oh = cfg.octave_size(o)
-            self.filters.append([GaussianFilter(cfg, cfg.kernels[o][s], ow, oh, sideband=self._side(s))
+            self.filters.append([GaussianFilter(cfg, cfg.kernels[o][s], ow, oh, sideband=self._side(s),
+                                                fine=cfg.dog_frac_bits)
                                  for s in range(cfg.scales)])
         self.multipliers = sum(f.multipliers for fo in self.filters for f in fo)
         self.frame_done_cycles = self._schedule()
@@ -229,10 +238,10 @@ class DoGBlock(wiring.Component):
         return done + 1
 
     def _side(self, s):
-        """Sideband of filter s: its input G(s-1) and D_0..D_(s-2)."""
+        """Sideband of filter s: the fine value F(s-1) of its input pixel, and D_0..D_(s-2)."""
         if s == 0:
             return None
-        members = {"g": unsigned(8)}
+        members = {"g": unsigned(8 + self.cfg.dog_frac_bits)}
         if s >= 2:
             members["d"] = data.ArrayLayout(dog_shape(self.cfg), s - 1)
         return data.StructLayout(members)
@@ -264,16 +273,17 @@ class DoGBlock(wiring.Component):
 
             for s, f in enumerate(filt):
                 op = f.o.payload
+                fine = op.fine if cfg.dog_frac_bits else op.data      # F(s)
                 if s >= 1:
-                    # D_(s-1) = G(s) - G(s-1): the sideband brought G(s-1) of the same pixel.
-                    m.d.comb += [subs[s - 1].a.eq(op.data), subs[s - 1].b.eq(op.side.g)]
+                    # D_(s-1) = F(s) - F(s-1): the sideband brought F(s-1) of the same pixel.
+                    m.d.comb += [subs[s - 1].a.eq(fine), subs[s - 1].b.eq(op.side.g)]
                 # Consumers of G(s).
                 sinks = []
                 if s + 1 < S:
                     nxt = filt[s + 1]
                     np_ = nxt.i.payload
                     m.d.comb += [np_.data.eq(op.data), np_.first.eq(op.first), np_.eol.eq(op.eol),
-                                 np_.last.eq(op.last), np_.side.g.eq(op.data)]
+                                 np_.last.eq(op.last), np_.side.g.eq(fine)]
                     for k in range(s - 1):
                         m.d.comb += np_.side.d[k].eq(op.side.d[k])
                     if s >= 1:

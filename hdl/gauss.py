@@ -92,11 +92,17 @@ RADIUS = TAPS // 2
 PIPE_STAGES = 8            #: registers between the window and the output (see module docstring)
 
 
-def gauss_layout(sideband=None) -> data.StructLayout:
-    """Payload of a Gaussian filter stream: :func:`pixel_layout` plus an optional ``side`` member."""
-    if sideband is None:
+def gauss_layout(sideband=None, fine: int = 0) -> data.StructLayout:
+    """Payload of a Gaussian filter stream: :func:`pixel_layout` plus an optional ``side`` member and,
+    with ``fine > 0``, a ``fine`` member (the column pass rounded to ``8 + fine`` bits)."""
+    if sideband is None and not fine:
         return pixel_layout(unsigned(8))
-    return data.StructLayout({"data": unsigned(8), "first": 1, "eol": 1, "last": 1, "side": sideband})
+    members = {"data": unsigned(8), "first": 1, "eol": 1, "last": 1}
+    if sideband is not None:
+        members["side"] = sideband
+    if fine:
+        members["fine"] = unsigned(8 + fine)
+    return data.StructLayout(members)
 
 
 def check_kernel(kernel, coef_max: int = 255) -> tuple:
@@ -130,10 +136,13 @@ class GaussianFilter(wiring.Component):
     """One 7x7 separable Gaussian module (IV-C1, Fig. 4); bit-exact with ``golden.dog.gaussian``.
 
     Parameters: ``cfg`` (a :class:`golden.config.SiftConfig`, for ``norm``/``coef_max``), ``kernel``
-    (7 symmetric ints, end taps 0/1), ``width`` x ``height`` of the frames (each >= 7), and an
-    optional ``sideband`` shape carried from each input pixel to the output pixel of the same (x, y).
+    (7 symmetric ints, end taps 0/1), ``width`` x ``height`` of the frames (each >= 7), an
+    optional ``sideband`` shape carried from each input pixel to the output pixel of the same (x, y),
+    and ``fine`` (default 0): with ``fine > 0`` the output also carries the column pass rounded to
+    ``8 + fine`` bits (golden ``gaussian_fine``; the DoG subtractors use it).
 
-    Ports: ``i: In(stream.Signature(gauss_layout(sideband)))``, ``o: Out(...)`` of the same layout.
+    Ports: ``i: In(stream.Signature(gauss_layout(sideband)))``, ``o: Out(stream.Signature(
+    gauss_layout(sideband, fine)))``.
 
     Attributes: ``lag`` (= ``3*width + 11`` steps), ``latency`` (``lag + 1`` cycles, pixel in to
     the same pixel out at full rate), ``cycles_per_frame`` (``width*height + lag``),
@@ -141,9 +150,11 @@ class GaussianFilter(wiring.Component):
     ``line_buffers`` (6, or fewer when the outer taps are 0), ``memory_bits`` (line buffers).
     """
 
-    def __init__(self, cfg, kernel, width: int, height: int, *, sideband=None):
+    def __init__(self, cfg, kernel, width: int, height: int, *, sideband=None, fine: int = 0):
         try:
             self.kernel = check_kernel(kernel, getattr(cfg, "coef_max", 255))
+            if not isinstance(fine, int) or isinstance(fine, bool) or not 0 <= fine <= 8:
+                raise ValueError(f"fine must be an integer in 0..8, got {fine!r}")
             for name, v in (("width", width), ("height", height)):
                 if not isinstance(v, int) or isinstance(v, bool):
                     raise ValueError(f"{name} must be an integer, got {v!r}")
@@ -156,6 +167,7 @@ class GaussianFilter(wiring.Component):
         self.cfg = cfg
         self.width, self.height = width, height
         self.sideband = sideband
+        self.fine = fine
         self.side_bits = 0 if sideband is None else Value.cast(Signal(sideband)).shape().width
         self.mult, self.shift = cfg.norm(self.kernel)
         self.lag = 3 * width + RADIUS + PIPE_STAGES
@@ -170,13 +182,13 @@ class GaussianFilter(wiring.Component):
         zeros = next(j for j, v in enumerate(self.kernel) if v)
         self.line_buffers = max(RADIUS, TAPS - 1 - zeros)
         self.memory_bits = width * (self.line_buffers * 8 + RADIUS * self.side_bits)
-        layout = gauss_layout(sideband)
-        super().__init__({"i": In(stream.Signature(layout)), "o": Out(stream.Signature(layout))})
+        super().__init__({"i": In(stream.Signature(gauss_layout(sideband))),
+                          "o": Out(stream.Signature(gauss_layout(sideband, fine)))})
 
     # One pass's arithmetic (R1-R3 or C1-C3): products of the pre-added symmetric pairs, their sum,
     # the normalising product; all registered on `adv`. Returns the clamped 8-bit result, combinational
-    # from the last register.
-    def _pass(self, m, prefix, window, adv):
+    # from the last register, and with ``fine`` > 0 also the result rounded to ``8 + fine`` bits.
+    def _pass(self, m, prefix, window, adv, fine=0):
         k = self.kernel
         terms = []
         for j in range(RADIUS + 1):
@@ -207,7 +219,16 @@ class GaussianFilter(wiring.Component):
         res = Signal(unsigned(8), name=f"{prefix}_res")
         # Saturate on purpose: mult is round(2**shift / N), which may overshoot 255 by one.
         m.d.comb += res.eq(Mux(quot > 255, 255, quot[:8]))
-        return res
+        if not fine:
+            return res, None
+        # The same product rounded `fine` bits lower: one more adder, no multiplier.
+        rounded_f = Signal(unsigned(scaled.shape().width + 1), name=f"{prefix}_rounded_fine")
+        m.d.comb += rounded_f.eq(scaled + (1 << (self.shift - 1 - fine)))
+        quot_f = rounded_f[self.shift - fine:]
+        top = 255 << fine
+        res_f = Signal(unsigned(8 + fine), name=f"{prefix}_res_fine")
+        m.d.comb += res_f.eq(Mux(quot_f > top, top, quot_f[:8 + fine]))
+        return res, res_f
 
     @staticmethod
     def _delay(m, value, n, adv, name):
@@ -304,7 +325,7 @@ class GaussianFilter(wiring.Component):
             side_q = sbq[RADIUS]         # sideband of q, the row window's centre
 
         # --- row pass R1..R3 ---
-        row_res = self._pass(m, "row", sr, adv)
+        row_res, _ = self._pass(m, "row", sr, adv)
         row_centre = self._delay(m, sr[RADIUS], 3, adv, "row_centre")
         meta3 = self._delay(m, meta0, 3, adv, "meta_row")
         rp_next = Signal(unsigned(8))
@@ -341,7 +362,7 @@ class GaussianFilter(wiring.Component):
 
         # Rows y_q, y_q-1, ..., y_q-6; rows without a line buffer have a zero tap and are never read.
         col_window = [rp] + [d[:8] for d in lb_rd] + [None] * (TAPS - 1 - self.line_buffers)
-        col_res = self._pass(m, "col", col_window, adv)
+        col_res, col_fine = self._pass(m, "col", col_window, adv, self.fine)
         col_centre = self._delay(m, col_window[RADIUS], 3, adv, "col_centre")
         meta7 = self._delay(m, meta_c0, 3, adv, "meta_col")
         if sbw:
@@ -357,6 +378,8 @@ class GaussianFilter(wiring.Component):
             new.eol.eq(meta7.eol),
             new.last.eq(meta7.last),
         ]
+        if self.fine:
+            m.d.comb += new.fine.eq(Mux(meta7.col_ok, col_fine, col_centre << self.fine))
         if sbw:
             m.d.comb += new.side.eq(side7)
         new_valid = adv & meta7.emit

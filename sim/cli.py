@@ -61,6 +61,36 @@ def config_from_args(args, **overrides) -> SiftConfig:
         raise UserError(f"bad configuration: {e}") from None
 
 
+def descriptor_params_from_args(args):
+    """The descriptor parameters of a command: ``golden.descriptor.DEFAULT_PARAMS`` with
+    ``--param KEY=VALUE`` overrides (the software stage's knobs, not the hardware's)."""
+    from golden.descriptor import DEFAULT_PARAMS
+
+    fields = {f.name: f for f in dataclasses.fields(DEFAULT_PARAMS)}
+    kw = {}
+    for item in getattr(args, "param", None) or []:
+        if "=" not in item:
+            raise UserError(f"--param takes KEY=VALUE, got {item!r}")
+        k, v = (t.strip() for t in item.split("=", 1))
+        k = k.replace("-", "_")
+        if k not in fields:
+            raise UserError(f"--param: unknown descriptor parameter {k!r} (known: {', '.join(sorted(fields))})")
+        kind = type(getattr(DEFAULT_PARAMS, k))
+        try:
+            if kind is bool:
+                if v.lower() not in ("1", "true", "yes", "on", "0", "false", "no", "off"):
+                    raise ValueError(v)
+                kw[k] = v.lower() in ("1", "true", "yes", "on")
+            else:
+                kw[k] = kind(v)
+        except ValueError:
+            raise UserError(f"--param {k}: cannot read {v!r} as {kind.__name__}") from None
+    try:
+        return dataclasses.replace(DEFAULT_PARAMS, **kw)
+    except ValueError as e:
+        raise UserError(f"bad descriptor parameter: {e}") from None
+
+
 def _add_config(p):
     p.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="override a configuration parameter (repeatable), e.g. --set contrast_threshold=4 "
@@ -324,13 +354,14 @@ def cmd_evaluate(args):
     from .evaluate import evaluate, format_table
 
     cfg = config_from_args(args)
+    params = descriptor_params_from_args(args)
     if args.json:
         check_writable(args.json)
     if args.quick:
         res = evaluate(images=("coffee", "camera"), transforms=["rot30", "scale0.8", "rot30+scale0.8"], cfg=cfg,
-                       ratio=args.ratio)
+                       params=params, ratio=args.ratio)
     else:
-        res = evaluate(cfg=cfg, ratio=args.ratio)
+        res = evaluate(cfg=cfg, params=params, ratio=args.ratio)
     print(format_table(res))
     if args.json:
         write_json(args.json, res)
@@ -398,6 +429,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--quick", action="store_true", help="two images, three transforms")
     e.add_argument("--ratio", type=float, default=MATCH_RATIO, help=f"ratio test threshold (default {MATCH_RATIO})")
     e.add_argument("--json", metavar="OUT")
+    e.add_argument("--param", action="append", metavar="KEY=VALUE",
+                   help="override a descriptor parameter of golden.descriptor.DescriptorParams (repeatable), "
+                        "e.g. --param clamp=0.2 --param scale_region=0")
     _add_config(e)
     e.set_defaults(func=cmd_evaluate)
 

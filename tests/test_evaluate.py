@@ -79,3 +79,15 @@ def test_bench_golden():
     assert b["golden_s_per_frame"] > 0 and b["opencv_s_per_frame"] > 0
     assert math.isclose(b["ratio"], b["golden_s_per_frame"] / b["opencv_s_per_frame"])
     assert 0 < b["descriptor_s_per_feature"] < 0.01 and b["golden_features"] >= 12
+
+
+def test_accuracy_acceptance():
+    """Issue 2's accuracy goals on the full evaluation set (5 photographs x 7 warps, ratio 0.6): the
+    golden pipeline (= the RTL) has >= 12 features on every frame, a pooled correct-match rate
+    >= 95 %, and stays within 3 points of OpenCV SIFT on the same pairs. Measured: 96.7 % vs 99.5 %."""
+    res = evaluate(progress=False)
+    g, cv = res["average"]["golden"], res["average"]["opencv"]
+    assert len(res["pairs"]) == 35
+    assert min(min(p["golden"]["features_a"], p["golden"]["features_b"]) for p in res["pairs"]) >= 12
+    assert g["correct_rate"] >= 0.95
+    assert g["correct_rate"] >= cv["correct_rate"] - 0.03, (g["correct_rate"], cv["correct_rate"])

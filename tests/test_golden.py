@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from golden import DEFAULT, SiftConfig
-from golden.dog import decimate, dog, gauss_pass, gaussian, pyramid
+from golden.dog import decimate, dog, gauss_pass, gaussian, gaussian_fine, octave_cascade, pyramid
 from golden.kp import REASONS, candidates, detect, refine
 from golden.orimag import cordic, gradients, orimag_pyramid
 from golden.pipeline import run
@@ -47,11 +47,41 @@ def test_pass_borders_copy_the_centre_tap():
     assert np.array_equal(gaussian(flat, k, DEFAULT), flat)
 
 
+def test_fine_gaussian_is_the_column_pass_rounded_lower():
+    """F (8 + dog_frac_bits bits) is the column accumulator / N rounded to 2**-f, within the
+    multiply-and-shift's error; G is the same accumulator rounded to an integer; borders copy."""
+    rng = np.random.default_rng(4)
+    img = rng.integers(0, 256, (20, 17), dtype=np.uint8)
+    for f in (0, 1, 2):
+        cfg = DEFAULT.replace(dog_frac_bits=f)
+        for k in (cfg.kernels[0][0], cfg.kernels[0][3], cfg.kernels[0][5]):
+            g, fine = gaussian_fine(img, k, cfg)
+            assert np.array_equal(g, gaussian(img, k, cfg))
+            row = gauss_pass(img, k, cfg, axis=1).astype(np.float64)
+            exact = cv2.filter2D(row, -1, np.array(k, float)[:, None] / sum(k), borderType=cv2.BORDER_CONSTANT)
+            inner = (slice(3, -3), slice(None))
+            mult, shift = cfg.norm(k)
+            mul_err = 255 * abs(mult * sum(k) - 2 ** shift) / 2 ** shift     # of acc*mult vs acc/N
+            assert np.abs(fine[inner] / 2 ** f - exact[inner]).max() <= 0.5 / 2 ** f + mul_err
+            assert np.array_equal(fine[:3], row[:3].astype(np.int64) << f)      # border rows: centre tap
+            assert np.abs(fine / 2 ** f - g).max() <= 0.5 + 0.5 / 2 ** f        # same value, two roundings
+    assert np.array_equal(gaussian_fine(img, k, DEFAULT.replace(dog_frac_bits=0))[1], gaussian(img, k, DEFAULT))
+
+
 def test_dog_sign_and_saturation():
-    g = np.array([[[0, 10, 200]], [[40, 5, 0]]], np.uint8)
+    g = np.array([[[0, 10, 200]], [[40, 5, 0]]], np.int64)     # fine Gaussians of two scales
     assert dog(g, DEFAULT).tolist() == [[[31, 0, 0]]]
     sc = DEFAULT.replace(dog_signed=True, dog_bits=9)
     assert dog(g, sc).tolist() == [[[40, -5, -200]]]
+    # The DoG is taken on the fine images: one LSB is 2**-dog_frac_bits grey levels.
+    img = photo("coffee", (64, 48))
+    for f in (0, 1, 2):
+        cfg = DEFAULT.replace(width=64, height=48, dog_frac_bits=f)
+        gs, fs = octave_cascade(img, 0, cfg, fine=True)
+        assert np.array_equal(gs, octave_cascade(img, 0, cfg))
+        assert np.array_equal(pyramid(img, cfg)[1][0], np.clip(fs[1:] - fs[:-1], 0, 31))
+        if f == 0:
+            assert np.array_equal(fs, gs)
     _, ds = pyramid(np.random.default_rng(0).integers(0, 256, (240, 320), dtype=np.uint8), DEFAULT)
     for d in ds:
         assert d.min() >= 0 and d.max() <= 31

@@ -12,7 +12,7 @@ from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
 from golden.config import DEFAULT, SiftConfig
-from golden.dog import decimate, gaussian, pyramid
+from golden.dog import decimate, gaussian, gaussian_fine, pyramid
 from hdl.dog import Decimator, DoGBlock
 from hdl.gauss import GaussianFilter
 from sim.pysim import frame_payloads, payloads_to_image, run_streams
@@ -43,9 +43,9 @@ def make_image(kind: int, seed: int, w: int, h: int) -> np.ndarray:
 # ------------------------------------------------------------------------------------------------
 # GaussianFilter
 
-def run_filter(kernel, frames, *, sideband=None, sides=None, cfg=DEFAULT, **kw):
+def run_filter(kernel, frames, *, sideband=None, sides=None, cfg=DEFAULT, fine=0, **kw):
     h, w = frames[0].shape
-    dut = GaussianFilter(cfg, kernel, w, h, sideband=sideband)
+    dut = GaussianFilter(cfg, kernel, w, h, sideband=sideband, fine=fine)
     items = []
     for f, img in enumerate(frames):
         pl = frame_payloads(img)
@@ -60,14 +60,35 @@ def run_filter(kernel, frames, *, sideband=None, sides=None, cfg=DEFAULT, **kw):
 
 @pytest.mark.parametrize("octave,scale", [(o, s) for o in range(DEFAULT.octaves) for s in range(DEFAULT.scales)])
 def test_filter_matches_golden(octave, scale):
-    """(a) every config kernel, incl. borders; two frames back to back, the second reaching the clamp."""
+    """(a) every config kernel, incl. borders; two frames back to back, the second reaching the clamp;
+    the 8-bit pixel and the fine (8 + dog_frac_bits)-bit column result, as golden ``gaussian_fine``."""
     k = DEFAULT.kernels[octave][scale]
     a = make_image(0, 10 * octave + scale, FW, FH)
     b = make_image(1, 10 * octave + scale, FW, FH)
     b[:, :FW // 2] = 255                     # a flat 255 area: acc*mult rounds up to the clamp
-    dut, outs, _ = run_filter(k, [a, b])
+    dut, outs, _ = run_filter(k, [a, b], fine=DEFAULT.dog_frac_bits)
     for img, out in zip((a, b), outs):
-        assert np.array_equal(payloads_to_image(out, FW, FH), gaussian(img, k, DEFAULT))
+        g, f = gaussian_fine(img, k, DEFAULT)
+        assert np.array_equal(payloads_to_image(out, FW, FH), g)
+        assert np.array_equal(payloads_to_image(out, FW, FH, "fine"), f)
+        assert np.array_equal(g, gaussian(img, k, DEFAULT))
+
+
+@pytest.mark.parametrize("frac", [0, 2, 3])
+def test_filter_fine_widths(frac):
+    """Other fine widths (0 = no ``fine`` member: the DoG uses the 8-bit pixel), clamp included."""
+    cfg = DEFAULT.replace(dog_frac_bits=frac)
+    k = cfg.kernels[0][4]
+    img = make_image(1, 40 + frac, FW, FH)
+    img[:, :FW // 2] = 255
+    dut, outs, _ = run_filter(k, [img], cfg=cfg, fine=frac)
+    g, f = gaussian_fine(img, k, cfg)
+    assert np.array_equal(payloads_to_image(outs[0], FW, FH), g)
+    if frac:
+        assert f.max() == 255 << frac
+        assert np.array_equal(payloads_to_image(outs[0], FW, FH, "fine"), f)
+    else:
+        assert "fine" not in dut.o.payload.shape().members and np.array_equal(f, g)
 
 
 def test_filter_sideband_gaps_stalls_odd_size():
