@@ -15,9 +15,10 @@ Choices where the paper is silent (also in README's "Design choices"):
   (0.63 to 1.59 for scales 1-3 with offsets), the ratio of the feature's blur to the blur of the
   image OriMag used, so the region covers the same scene area whatever the scale. ``scale_region=
   False`` is the paper's literal fixed 16x16-pixel region. Measured on the 35 pairs of
-  :mod:`sim.evaluate` (ratio 0.8), scaling is better: 65.7 % vs 62.5 % correct matches with the
-  default detector, 90.2 % vs 87.3 % with Gaussians carrying 4 fraction bits. ``spacing`` multiplies
-  the step (1 by default; 1.5-2.5 measured no better).
+  :mod:`sim.evaluate` (``siftrtl evaluate --param scale_region=0``): the fixed region has the same
+  pooled rate at ratio 0.6 (97.2 %) and more matches, all of them on the rotations, but it is not
+  scale invariant: the 0.7x scale pairs fall from 252 to 27 correct matches. ``spacing``
+  multiplies the step (1 by default; 1.25-2.5 measured no better).
 * **Sampling.** Orientation is always taken at the nearest pixel (a 36-bin code cannot be
   interpolated); magnitude is bilinear (``mag_interp="bilinear"``, the default) or nearest.
 * **Border.** Samples that fall outside the octave image carry zero weight (OriMag's magnitude is
@@ -37,12 +38,12 @@ Choices where the paper is silent (also in README's "Design choices"):
   sub-regions of 4x4 samples. Weights: magnitude x Gaussian window of sigma ``desc_sigma`` (8 =
   half the region, Lowe) x trilinear interpolation over (row, column, orientation) bins. The 128
   values (row-major over sub-regions, then orientation) are normalised to unit length, clamped at
-  ``clamp`` = 0.15, renormalised and quantised as ``min(255, round(512 v))`` (Lowe's procedure and
-  OpenCV's factor; Lowe clamps at 0.2). The lower clamp was measured on the 35 pairs of
-  :mod:`sim.evaluate` (``siftrtl evaluate --param clamp=0.2``): 0.15 gives more correct matches at
-  every ratio (96.7 vs 96.3 % at 0.6, 92.7 vs 91.9 % at 0.7, 83.9 vs 82.2 % at 0.8). The hardware's
-  gradients are coarse (36 orientation codes, 10-bit magnitudes of 8-bit Gaussians), and a few
-  strong edges dominate a descriptor more than with float gradients; a lower clamp evens them out.
+  ``clamp`` = 0.1, renormalised and quantised as ``min(255, round(512 v))`` (Lowe's procedure and
+  OpenCV's factor; Lowe clamps at 0.2). The hardware's gradients are coarse (36 orientation
+  codes, 10-bit magnitudes of 8-bit Gaussians) and a few strong edges dominate a descriptor more
+  than with float gradients; a lower clamp evens them out. Chosen on three of the five evaluation
+  photographs and checked on the other two (README, "Descriptor clamp"; ``siftrtl evaluate
+  --images ... --param clamp=C``); on all 35 pairs at ratio 0.6 Lowe's 0.2 gives 96.3 %, 0.1 97.2 %.
 """
 
 from __future__ import annotations
@@ -69,7 +70,7 @@ class DescriptorParams:
     mag_interp: str = "bilinear"  #: "bilinear" or "nearest" sampling of the magnitude image
     scale_region: bool = True   #: stretch the region with the feature's scale inside the octave
     spacing: float = 1.0        #: grid step in octave pixels (1 = the paper's 16x16-pixel region)
-    clamp: float = 0.15         #: illumination clamp (Lowe's is 0.2; see the module docstring)
+    clamp: float = 0.1          #: illumination clamp (Lowe's is 0.2; see the module docstring)
     quant: float = 512.0        #: byte quantisation factor
 
     def __post_init__(self):
@@ -100,30 +101,33 @@ def _sample(mag, ori, cx, cy, theta, s, p: DescriptorParams):
     """Sample one octave's images on the (rotated, scaled) grid of each feature.
 
     Returns ``(m, b)`` of shape (n, R*R): magnitude (float, 0 outside the image) and orientation bin
-    (int, nearest pixel)."""
+    (int, nearest pixel, clamped to the image). The images are padded once (magnitude with zeros,
+    orientation with its edge) so that no sample needs a bounds test."""
     h, w = mag.shape
     u, v = _grid(p)
     c, sn = np.cos(theta)[:, None], np.sin(theta)[:, None]
     s = s[:, None]
     px = cx[:, None] + s * (c * u - sn * v)
     py = cy[:, None] + s * (sn * u + c * v)
-    ix = np.floor(px + 0.5).astype(np.int64)
-    iy = np.floor(py + 0.5).astype(np.int64)
-    inside = (ix >= 0) & (ix < w) & (iy >= 0) & (iy < h)
-    b = ori[np.clip(iy, 0, h - 1), np.clip(ix, 0, w - 1)]
-    magf = mag.astype(np.float64)
+    if px.size == 0:
+        return np.zeros(px.shape), np.zeros(px.shape, dtype=np.int64)
+    pad = 2 + max(0, int(math.ceil(max(-px.min(), -py.min(), px.max() - (w - 1), py.max() - (h - 1)))))
+    magp = np.pad(mag.astype(np.float64), pad)
+    orip = np.pad(ori, pad, mode="edge")
+    ix = np.floor(px + 0.5).astype(np.int64) + pad
+    iy = np.floor(py + 0.5).astype(np.int64) + pad
+    b = orip[iy, ix]
     if p.mag_interp == "nearest":
-        m = np.where(inside, magf[np.clip(iy, 0, h - 1), np.clip(ix, 0, w - 1)], 0.0)
-    else:
-        x0 = np.floor(px).astype(np.int64)
-        y0 = np.floor(py).astype(np.int64)
-        fx, fy = px - x0, py - y0
-        m = np.zeros_like(px)
-        for dy, wy in ((0, 1.0 - fy), (1, fy)):
-            for dx, wx in ((0, 1.0 - fx), (1, fx)):
-                xx, yy = x0 + dx, y0 + dy
-                ok = (xx >= 0) & (xx < w) & (yy >= 0) & (yy < h)
-                m += np.where(ok, magf[np.clip(yy, 0, h - 1), np.clip(xx, 0, w - 1)], 0.0) * wx * wy
+        return magp[iy, ix], b
+    x0 = np.floor(px).astype(np.int64)
+    y0 = np.floor(py).astype(np.int64)
+    fx, fy = px - x0, py - y0
+    x0 += pad
+    y0 += pad
+    m = np.zeros_like(px)
+    for dy, wy in ((0, 1.0 - fy), (1, fy)):
+        for dx, wx in ((0, 1.0 - fx), (1, fx)):
+            m += magp[y0 + dy, x0 + dx] * wx * wy
     return m, b
 
 

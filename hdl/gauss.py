@@ -37,6 +37,10 @@ cannot change what is computed, only when.
   ``(mult, shift) = cfg.norm(kernel)``; the paper does not say how it divides by N. Inner taps of 1
   (e.g. ``0 1 40 144 40 1 0``) also need no multiplier: :attr:`GaussianFilter.multipliers` counts
   the coefficient multipliers a given kernel really needs.
+* Fine output (``fine = f > 0``): the column pass's normalising product is rounded a second time,
+  ``f`` bits lower, to ``8 + f`` bits (one adder and a clamp at ``255 * 2**f``, no multiplier);
+  where the column window does not fit it is the centre tap times ``2**f``. It leaves in the
+  payload's ``fine`` member beside the 8-bit pixel, for the DoG subtractors (``hdl.dog``).
 * Registered multiplier outputs (R1/C1 and R3/C3) and synchronous (registered) memory read ports,
   as Stratix II M4K blocks need. Memory: 6 line buffers of ``w`` x 8 bits (``48*w`` bits), plus
   ``3*w`` x the sideband width; at 320 wide, 15360 bits, one 512x8 M4K block per line buffer. A

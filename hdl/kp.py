@@ -47,8 +47,10 @@ or 11 (IDLE + PRE + LOAD) when its window had to be tested. A candidate word cos
 window reload before a further candidate scale when the previous one moved in x/y. One stability check
 (one candidate scale): 12 when singular, 21 when rejected at its first DECIDE (moves / border / window),
 27 when rejected by contrast or edge, 28 when kept, each x/y move +30 (reload + solve), a scale-only move
-+20. So one scale kept without a move is a 40-cycle word and the worst single-scale word (three x/y
-moves, kept) 130; the paper reports 4 / 9 / 44-132. PRE exists because the end-of-frame flush of the
++20; a check that follows one whose point moved in x/y starts with the 10-cycle window reload. So one
+scale kept without a move is a 40-cycle word, the worst single-scale word (three x/y moves, kept)
+130, and the worst single check 128 (reload + three x/y moves + kept; ``KP_CYCLES["check_max"]``,
+without output stalls); the paper reports 4 / 9 / 44-132. PRE exists because the end-of-frame flush of the
 three DoG cascades delivers all octaves' last rows at once (1 word per pixel clock each): at 10 cycles
 per word that needs 30 Kp cycles per pixel clock, more than the 21.7 available, and octave 2's FIFO
 overflowed at 512; with PRE the average word costs about 3 cycles.
@@ -144,8 +146,10 @@ KP_CYCLES = {
     "move_xy": 30,           # LOAD + DERIV + SOLVE + DIV + DECIDE per x/y move
     "move_s": 20,            # DERIV + SOLVE + DIV + DECIDE per scale-only move
     "cand_keep": 40,         # noncand + check_keep + the final NEXT: one scale kept, no move
+    "reload": 10,            # LOAD before a further candidate scale when the previous point moved in x/y
 }
-KP_CYCLES["check_max"] = KP_CYCLES["check_keep"] + 3 * KP_CYCLES["move_xy"]
+#: Worst single check (one candidate scale), no output stall: reload, three x/y moves, kept.
+KP_CYCLES["check_max"] = KP_CYCLES["reload"] + KP_CYCLES["check_keep"] + 3 * KP_CYCLES["move_xy"]
 
 
 def _sbits(bound: int) -> int:
@@ -307,7 +311,6 @@ class Kp(wiring.Component):
         n = cfg.dog_count
         R, L, b = self.rows, self.lag, cfg.kp_border
         frac = cfg.kp_frac_bits
-        half = 1 << (frac - 1)
         nocts = cfg.octaves
         dsh = dog_shape(cfg)
         word_shape = data.ArrayLayout(dsh, n)

@@ -10,6 +10,7 @@ import argparse
 import dataclasses
 import sys
 import time
+from pathlib import Path
 
 from golden.config import ConfigError, SiftConfig
 from golden.match import MATCH_RATIO
@@ -357,11 +358,17 @@ def cmd_evaluate(args):
     params = descriptor_params_from_args(args)
     if args.json:
         check_writable(args.json)
-    if args.quick:
-        res = evaluate(images=("coffee", "camera"), transforms=["rot30", "scale0.8", "rot30+scale0.8"], cfg=cfg,
-                       params=params, ratio=args.ratio)
-    else:
-        res = evaluate(cfg=cfg, params=params, ratio=args.ratio)
+    from .evaluate import IMAGES, load_image as load_eval_image
+    images = list(args.images or (("coffee", "camera") if args.quick else IMAGES))
+    for name in images:         # every input checked before the run starts
+        if name not in IMAGES and not Path(name).is_file():
+            raise UserError(f"--images: {name!r} is neither a bundled photograph ({', '.join(IMAGES)}) nor a file")
+        try:
+            load_eval_image(name, cfg)
+        except ValueError as e:     # unreadable, or not of the configured size
+            raise UserError(str(e)) from None
+    transforms = ["rot30", "scale0.8", "rot30+scale0.8"] if args.quick else None
+    res = evaluate(images=images, transforms=transforms, cfg=cfg, params=params, ratio=args.ratio)
     print(format_table(res))
     if args.json:
         write_json(args.json, res)
@@ -427,11 +434,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     e = sub.add_parser("evaluate", help="golden pipeline vs OpenCV SIFT on warped photographs")
     e.add_argument("--quick", action="store_true", help="two images, three transforms")
+    e.add_argument("--images", nargs="+", metavar="NAME",
+                   help="bundled photographs (or 320x240 image files) to use (default: all five)")
     e.add_argument("--ratio", type=float, default=MATCH_RATIO, help=f"ratio test threshold (default {MATCH_RATIO})")
     e.add_argument("--json", metavar="OUT")
     e.add_argument("--param", action="append", metavar="KEY=VALUE",
                    help="override a descriptor parameter of golden.descriptor.DescriptorParams (repeatable), "
-                        "e.g. --param clamp=0.2 --param scale_region=0")
+                        "e.g. --param clamp=0.2 --param scale_region=1")
     _add_config(e)
     e.set_defaults(func=cmd_evaluate)
 

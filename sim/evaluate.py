@@ -15,12 +15,11 @@ for both detectors (the golden model + :mod:`golden.descriptor` + :mod:`golden.m
 Averages are pooled: the rate is total correct / total matches over the pairs (as the paper's
 95.74 % is over all its pairs); the mean of per-pair rates is given as well.
 
-Run ``python -m sim.evaluate`` for the table and the benchmark.
+``siftrtl evaluate`` prints the table; ``siftrtl bench golden`` runs :func:`bench_golden`.
 """
 
 from __future__ import annotations
 
-import argparse
 import time
 from pathlib import Path
 
@@ -244,33 +243,3 @@ def bench_golden(img: np.ndarray, cfg: SiftConfig = DEFAULT, repeats: int = 5,
         "golden_features": int(n), "opencv_features": int(n_cv), "repeats": int(repeats),
         "size": [int(img.shape[1]), int(img.shape[0])],
     }
-
-
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m sim.evaluate", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--images", nargs="*", default=list(IMAGES))
-    ap.add_argument("--transforms", nargs="*", default=list(TRANSFORMS), choices=list(TRANSFORMS))
-    ap.add_argument("--per-pair", action="store_true")
-    ap.add_argument("--fixed-region", action="store_true",
-                    help="the paper's fixed 16x16-pixel descriptor region (default: scaled with the feature)")
-    ap.add_argument("--bench", type=int, default=5, metavar="REPEATS", help="0 = no benchmark")
-    ap.add_argument("--json", metavar="OUT")
-    a = ap.parse_args(argv)
-    params = DescriptorParams(scale_region=False) if a.fixed_region else DEFAULT_PARAMS
-    res = evaluate(a.images, a.transforms, params=params)
-    print(format_table(res, per_pair=a.per_pair))
-    if a.bench:
-        b = bench_golden(load_image(a.images[0]), repeats=a.bench, params=params)
-        res["bench"] = b
-        print(f"\ngolden {1e3 * b['golden_s_per_frame']:.1f} ms/frame ({b['golden_features']} features, "
-              f"descriptor {1e6 * b['descriptor_s_per_feature']:.0f} us/feature), OpenCV SIFT "
-              f"{1e3 * b['opencv_s_per_frame']:.1f} ms/frame ({b['opencv_features']} features): "
-              f"ratio {b['ratio']:.2f}")
-    if a.json:
-        import json
-        Path(a.json).write_text(json.dumps(res, indent=1))
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -50,9 +50,9 @@ class Block:
 
 
 def _gauss(cls, cfg):
-    # Octave 0, scale 0: the widest line buffers of the 18 filters.
+    # Octave 0, scale 0: the widest line buffers of the 18 filters; with its fine output, as in the DoG.
     w, h = cfg.octave_size(0)
-    return cls(cfg, cfg.kernels[0][0], w, h)
+    return cls(cfg, cfg.kernels[0][0], w, h, fine=cfg.dog_frac_bits)
 
 
 def _arbiter(cls, cfg):

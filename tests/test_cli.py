@@ -61,11 +61,18 @@ def _bad_inputs(tmp_path):
         "unknown parameter": (["golden", "--set", "bogus=1"], "unknown parameter"),
         "sigma": (["golden", "--set", "sigma0=3"], "cannot hold"),
         "unwritable json": (["golden", "--json", tmp_path / "no" / "dir" / "x.json"], "does not exist"),
+        "dog fraction bits": (["golden", "--set", "dog_frac_bits=9"], "dog_frac_bits must be"),
+        "descriptor parameter": (["evaluate", "--param", "clamp=lots"], "cannot read 'lots'"),
+        "unknown descriptor parameter": (["evaluate", "--param", "bogus=1"], "unknown descriptor parameter"),
+        "evaluate image": (["evaluate", "--images", "nope"], "neither a bundled photograph"),
+        "evaluate image size": (["evaluate", "--images", tiny], "expected 320x240"),
     }
 
 
 @pytest.mark.parametrize("case", ["missing", "not an image", "1 pixel", "bad homography", "missing homography",
-                                  "bad parameter", "unknown parameter", "sigma", "unwritable json"])
+                                  "bad parameter", "unknown parameter", "sigma", "unwritable json",
+                                  "dog fraction bits", "descriptor parameter", "unknown descriptor parameter",
+                                  "evaluate image", "evaluate image size"])
 def test_bad_input_one_line_error_no_traceback(tmp_path, case):
     argv, needle = _bad_inputs(tmp_path)[case]
     out = tmp_path / "out.json"
@@ -94,3 +101,12 @@ def test_match_with_homography(tmp_path):
     assert rep["matches"] == len(rep["pairs"]) > 10
     assert rep["correct_rate"] > 0.8
     assert png.exists()
+
+
+def test_evaluate_images_and_param(tmp_path):
+    """``evaluate --images`` restricts the photographs, ``--param`` reaches the descriptor stage."""
+    out = tmp_path / "e.json"
+    assert main(["evaluate", "--quick", "--images", "coins", "--param", "clamp=0.2", "--json", str(out)]) == 0
+    rep = json.loads(out.read_text())
+    assert rep["settings"]["images"] == ["coins"] and rep["settings"]["params"]["clamp"] == 0.2
+    assert len(rep["pairs"]) == 3 and rep["average"]["golden"]["matches"] > 0

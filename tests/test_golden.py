@@ -1,14 +1,12 @@
 """The golden model against independent float references (OpenCV / numpy), with stated bounds."""
 
-import math
-
 import cv2
 import numpy as np
 import pytest
 
 from golden import DEFAULT, SiftConfig
 from golden.dog import decimate, dog, gauss_pass, gaussian, gaussian_fine, octave_cascade, pyramid
-from golden.kp import REASONS, candidates, detect, refine
+from golden.kp import REASONS, candidates, refine
 from golden.orimag import cordic, gradients, orimag_pyramid
 from golden.pipeline import run
 

@@ -235,8 +235,9 @@ def test_every_decision_path():
     assert st["cycles_noncand"] == (KP_CYCLES["noncand"] * (st["words_noncand"] - st["words_quick"])
                                     + KP_CYCLES["quick"] * st["words_quick"])
     assert st["check_cycles_min"] == KP_CYCLES["check_singular"]
-    # a point kept after three x/y moves: check_keep + 3 * move_xy
-    assert st["check_cycles_max"] == KP_CYCLES["check_max"]
+    # a point kept after three x/y moves (its window already loaded): check_keep + 3 * move_xy
+    assert st["check_cycles_max"] == KP_CYCLES["check_keep"] + 3 * KP_CYCLES["move_xy"]
+    assert st["check_cycles_max"] <= KP_CYCLES["check_max"]
 
 
 def uniform_stack(cfg, seed, shape=(5, 24, 24)):

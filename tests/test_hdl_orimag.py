@@ -299,7 +299,7 @@ def _unpacked_orimag(words, cfg, w, h):
         return (words >> off) & ((1 << width) - 1)
 
     idx = np.arange(w * h)
-    x, y = idx % w, idx // w
+    x = idx % w
     assert np.array_equal(field("first"), (idx == 0).astype(np.int64))
     assert np.array_equal(field("eol"), (x == w - 1).astype(np.int64))
     assert np.array_equal(field("last"), (idx == w * h - 1).astype(np.int64))
