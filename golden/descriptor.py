@@ -112,22 +112,22 @@ def _sample(mag, ori, cx, cy, theta, s, p: DescriptorParams):
     if px.size == 0:
         return np.zeros(px.shape), np.zeros(px.shape, dtype=np.int64)
     pad = 2 + max(0, int(math.ceil(max(-px.min(), -py.min(), px.max() - (w - 1), py.max() - (h - 1)))))
-    magp = np.pad(mag.astype(np.float64), pad)
-    orip = np.pad(ori, pad, mode="edge")
-    ix = np.floor(px + 0.5).astype(np.int64) + pad
-    iy = np.floor(py + 0.5).astype(np.int64) + pad
-    b = orip[iy, ix]
+    stride = w + 2 * pad
+    magp = np.pad(mag.astype(np.float64), pad).ravel()
+    orip = np.pad(ori, pad, mode="edge").ravel()
+    near = (np.floor(py + 0.5).astype(np.int64) + pad) * stride + np.floor(px + 0.5).astype(np.int64) + pad
+    b = orip[near]
     if p.mag_interp == "nearest":
-        return magp[iy, ix], b
-    x0 = np.floor(px).astype(np.int64)
-    y0 = np.floor(py).astype(np.int64)
+        return magp[near], b
+    x0 = np.floor(px)
+    y0 = np.floor(py)
     fx, fy = px - x0, py - y0
-    x0 += pad
-    y0 += pad
-    m = np.zeros_like(px)
-    for dy, wy in ((0, 1.0 - fy), (1, fy)):
-        for dx, wx in ((0, 1.0 - fx), (1, fx)):
-            m += magp[y0 + dy, x0 + dx] * wx * wy
+    i00 = (y0.astype(np.int64) + pad) * stride + x0.astype(np.int64) + pad
+    gx, gy = 1.0 - fx, 1.0 - fy
+    m = magp[i00] * gx * gy
+    m += magp[i00 + 1] * fx * gy
+    m += magp[i00 + stride] * gx * fy
+    m += magp[i00 + stride + 1] * fx * fy
     return m, b
 
 
@@ -200,6 +200,15 @@ def describe(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFAULT_
     gw = np.exp(-(u * u + v * v) / (2.0 * p.desc_sigma ** 2))
     x0, y0 = np.floor(bx).astype(np.int64), np.floor(by).astype(np.int64)
     fx, fy = bx - x0, by - y0
+    # The spatial half of the trilinear weights depends on the grid alone: per corner, each sample's
+    # sub-region offset and weight (0 where the corner falls outside the 4x4 grid).
+    corners = []
+    for dy, wy in ((0, 1.0 - fy), (1, fy)):
+        yy = y0 + dy
+        for dx, wx in ((0, 1.0 - fx), (1, fx)):
+            xx = x0 + dx
+            ok = ((xx >= 0) & (xx < ns) & (yy >= 0) & (yy < ns)).astype(np.float64)
+            corners.append(((np.clip(yy, 0, ns - 1) * ns + np.clip(xx, 0, ns - 1)) * nb, wx * wy * ok))
     raw = np.zeros((n, nd))
     bin_rad = 2.0 * math.pi / cfg.ori_bins
 
@@ -210,18 +219,13 @@ def describe(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFAULT_
         o0 = np.floor(rel).astype(np.int64)
         fo = rel - o0
         wbase = m * gw[None, :]
-        acc = np.zeros(k * nd)
         fi = np.arange(k)[:, None] * nd
-        for dy, wy in ((0, 1.0 - fy), (1, fy)):
-            yy = y0 + dy
-            for dx, wx in ((0, 1.0 - fx), (1, fx)):
-                xx = x0 + dx
-                ok = ((xx >= 0) & (xx < ns) & (yy >= 0) & (yy < ns)).astype(np.float64)
-                cellidx = (np.clip(yy, 0, ns - 1) * ns + np.clip(xx, 0, ns - 1)) * nb
-                wsp = (wx * wy * ok)[None, :] * wbase
-                for do, wo in ((0, 1.0 - fo), (1, fo)):
-                    flat = fi + cellidx[None, :] + (o0 + do) % nb
-                    acc += np.bincount(flat.ravel(), weights=(wsp * wo).ravel(), minlength=k * nd)
+        obins = [fi + o0 % nb, fi + (o0 + 1) % nb]
+        acc = np.zeros(k * nd)
+        for cellidx, wxy in corners:
+            wsp = wxy[None, :] * wbase
+            for ob, wo in zip(obins, (1.0 - fo, fo)):
+                acc += np.bincount((ob + cellidx[None, :]).ravel(), weights=(wsp * wo).ravel(), minlength=k * nd)
         raw[idx] = acc.reshape(k, nd)
 
     _per_octave(orimag, feats, cfg, fill)

@@ -30,27 +30,35 @@ from .config import SiftConfig
 __all__ = ["gauss_pass", "gaussian", "gaussian_fine", "octave_cascade", "dog", "decimate", "pyramid"]
 
 
-def gauss_pass(img: np.ndarray, kernel, cfg: SiftConfig, axis: int, frac: int = 0) -> np.ndarray:
+def gauss_pass(img: np.ndarray, kernel, cfg: SiftConfig, axis: int, frac=0):
     """One 1-D pass along ``axis`` (1 = along a row, 0 = along a column) of an 8-bit image.
 
     ``frac = 0``: the 8-bit result (uint8). ``frac > 0``: the same pass rounded to ``frac`` more
     bits, ``8 + frac`` bits in units of ``2**-frac`` (int64; border pixels are the centre tap
-    times ``2**frac``)."""
+    times ``2**frac``). ``frac`` may be a tuple: one result per entry, from one accumulation."""
+    fracs = frac if isinstance(frac, tuple) else (frac,)
     src = np.asarray(img, dtype=np.int64)
     r = len(kernel) // 2
     n = src.shape[axis]
-    out = src << frac
+    outs = [src << f for f in fracs]
     if n >= len(kernel):
-        acc = np.zeros_like(np.take(src, range(r, n - r), axis=axis))
+        def window(j):           # the source shifted by j along `axis` (a view, no copy)
+            sl = [slice(None)] * src.ndim
+            sl[axis] = slice(j, n - 2 * r + j)
+            return src[tuple(sl)]
+
+        acc = np.zeros_like(window(r))
         for j, k in enumerate(kernel):
             if k:
-                acc += k * np.take(src, range(j, n - 2 * r + j), axis=axis)
+                acc += k * window(j)
         mult, shift = cfg.norm(kernel)
-        res = np.minimum((acc * mult + (1 << (shift - 1 - frac))) >> (shift - frac), 255 << frac)
+        scaled = acc * mult
         idx = [slice(None)] * src.ndim
         idx[axis] = slice(r, n - r)
-        out[tuple(idx)] = res
-    return out.astype(np.uint8) if frac == 0 else out
+        for f, out in zip(fracs, outs):
+            out[tuple(idx)] = np.minimum((scaled + (1 << (shift - 1 - f))) >> (shift - f), 255 << f)
+    res = [out.astype(np.uint8) if f == 0 else out for f, out in zip(fracs, outs)]
+    return tuple(res) if isinstance(frac, tuple) else res[0]
 
 
 def gaussian(img: np.ndarray, kernel, cfg: SiftConfig) -> np.ndarray:
@@ -61,9 +69,11 @@ def gaussian(img: np.ndarray, kernel, cfg: SiftConfig) -> np.ndarray:
 def gaussian_fine(img: np.ndarray, kernel, cfg: SiftConfig):
     """``(G, F)``: the 8-bit Gaussian and the column pass's ``8 + dog_frac_bits``-bit result (int64)."""
     row = gauss_pass(img, kernel, cfg, axis=1)
-    g = gauss_pass(row, kernel, cfg, axis=0)
     f = cfg.dog_frac_bits
-    return g, (gauss_pass(row, kernel, cfg, axis=0, frac=f) if f else g.astype(np.int64))
+    if not f:
+        g = gauss_pass(row, kernel, cfg, axis=0)
+        return g, g.astype(np.int64)
+    return gauss_pass(row, kernel, cfg, axis=0, frac=(0, f))
 
 
 def octave_cascade(img: np.ndarray, octave: int, cfg: SiftConfig, fine: bool = False):

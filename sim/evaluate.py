@@ -217,12 +217,14 @@ def bench_golden(img: np.ndarray, cfg: SiftConfig = DEFAULT, repeats: int = 5,
                  params: DescriptorParams = DEFAULT_PARAMS) -> dict:
     """Wall time per frame of the golden pipeline + descriptors and of OpenCV SIFT (detect + compute)
     on the same frame in the same run (median of ``repeats``), their ratio, and the descriptor time
-    per feature."""
+    per feature. The ratio is against OpenCV with its default threads (what a user runs); OpenCV
+    restricted to one thread, like numpy's golden model, is timed beside it."""
     from golden.pipeline import run
     img = np.asarray(img, dtype=np.uint8)
     sift = cv2.SIFT_create()
-    t_det, t_desc, t_cv = [], [], []
+    t_det, t_desc, t_cv, t_cv1 = [], [], [], []
     n = n_cv = 0
+    threads = cv2.getNumThreads()
     for _ in range(max(1, int(repeats))):
         t0 = time.perf_counter()
         fr = run(img, cfg)
@@ -231,14 +233,24 @@ def bench_golden(img: np.ndarray, cfg: SiftConfig = DEFAULT, repeats: int = 5,
         t2 = time.perf_counter()
         kps, _ = sift.detectAndCompute(img, None)
         t3 = time.perf_counter()
+        cv2.setNumThreads(1)
+        try:
+            t4 = time.perf_counter()
+            sift.detectAndCompute(img, None)
+            t5 = time.perf_counter()
+        finally:
+            cv2.setNumThreads(threads)
         t_det.append(t1 - t0)
         t_desc.append(t2 - t1)
         t_cv.append(t3 - t2)
+        t_cv1.append(t5 - t4)
         n, n_cv = len(fr.features), len(kps)
-    det, desc, cv = (float(np.median(t)) for t in (t_det, t_desc, t_cv))
+    det, desc, cv, cv1 = (float(np.median(t)) for t in (t_det, t_desc, t_cv, t_cv1))
     return {
         "golden_s_per_frame": det + desc, "golden_detect_s": det, "golden_describe_s": desc,
         "opencv_s_per_frame": cv, "ratio": (det + desc) / cv if cv > 0 else float("inf"),
+        "opencv_threads": int(threads), "opencv_1thread_s_per_frame": cv1,
+        "ratio_1thread": (det + desc) / cv1 if cv1 > 0 else float("inf"),
         "descriptor_s_per_feature": desc / n if n else 0.0,
         "golden_features": int(n), "opencv_features": int(n_cv), "repeats": int(repeats),
         "size": [int(img.shape[1]), int(img.shape[0])],

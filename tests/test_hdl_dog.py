@@ -266,6 +266,18 @@ def test_dog_block_coffee(coffee_dense):
     assert per[0][0][1].max() > 0                # the photograph does exercise the DoG
 
 
+@pytest.mark.parametrize("frac", [0, 2])
+def test_dog_block_other_dog_lsb(frac):
+    """The DoG LSB option: 1 grey level (subtractors on the 8-bit pixels, no fine output) and 1/4."""
+    cfg = CFG.replace(dog_frac_bits=frac)
+    img = coffee()
+    dut, per, _ = run_dog(cfg, [img])
+    assert_golden(cfg, img, per[0])
+    assert per[0][0][1].max() > 0
+    side = dut.filters[0][1].sideband.members["g"]
+    assert side.width == 8 + frac                   # F(s-1) rides the sideband at 8 + f bits
+
+
 def test_dog_block_coffee_signed():
     """(b) signed 9-bit DoG: both signs kept."""
     img = coffee()
