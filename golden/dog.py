@@ -27,7 +27,7 @@ import numpy as np
 
 from .config import SiftConfig
 
-__all__ = ["gauss_pass", "gaussian", "gaussian_fine", "octave_cascade", "dog", "decimate", "pyramid"]
+__all__ = ["gauss_pass", "gaussian", "gaussian_fine", "octave_cascade", "dog", "decimate", "pyramid", "dog_stats"]
 
 
 def gauss_pass(img: np.ndarray, kernel, cfg: SiftConfig, axis: int, frac=0):
@@ -114,3 +114,17 @@ def pyramid(img: np.ndarray, cfg: SiftConfig):
         ds.append(dog(f, cfg))
         cur = decimate(g[cfg.seed_scale])
     return gs, ds
+
+
+def dog_stats(dogs, cfg: SiftConfig) -> list:
+    """Per octave, how much of the DoG's range is used: the 50th / 90th / 99th percentiles of the
+    positive DoG values (in DoG LSBs, ``2**-dog_frac_bits`` grey levels) and the fraction of pixels at
+    the saturation value ``cfg.dog_max``."""
+    out = []
+    for d in dogs:
+        d = np.asarray(d)
+        pos = d[d > 0]
+        pct = np.percentile(pos, [50, 90, 99]).tolist() if pos.size else [0.0, 0.0, 0.0]
+        out.append({"p50": pct[0], "p90": pct[1], "p99": pct[2],
+                    "saturated": float((d >= cfg.dog_max).mean()), "lsb_grey_levels": 2.0 ** -cfg.dog_frac_bits})
+    return out

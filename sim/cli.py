@@ -127,13 +127,20 @@ def cmd_golden(args):
     per_oct = [sum(r["octave"] == o for r in recs) for o in range(cfg.octaves)]
     print(f"{path}: {len(recs)} features (per octave {per_oct}) in {wall * 1000:.1f} ms"
           + (f" [resized to {cfg.width}x{cfg.height}]" if resized else ""))
+    from golden.dog import dog_stats
+    dstats = dog_stats(fr.dogs, cfg)
+    p99 = ", ".join(f"{d['p99']:.0f}" for d in dstats)
+    sat = ", ".join(f"{100 * d['saturated']:.2f}" for d in dstats)
+    print(f"DoG (LSB {2.0 ** -cfg.dog_frac_bits:g} grey level, max {cfg.dog_max}) per octave: 99th percentile of "
+          f"positive values {p99}; saturated {sat} %")
     report = {
         "input": path, "width": cfg.width, "height": cfg.height, "resized": resized, "backend": "golden",
         "frames": [{"features": recs, "fifo_max_occupancy": None, "fifo_overflows": None, "cycles": None,
                     "matches_golden": None,
                     "kp_stats": [{"words": s.words, "border": s.border, "noncandidate": s.noncandidate,
                                   "candidate_words": s.candidate_words, "outcomes": s.outcomes}
-                                 for s in fr.kp_stats]}],
+                                 for s in fr.kp_stats],
+                    "dog_stats": dstats}],
         "wall_s": wall, "sim_cycles_per_s": None, "config": cfg.summary(),
     }
     if args.json:
@@ -370,6 +377,10 @@ def cmd_evaluate(args):
     transforms = ["rot30", "scale0.8", "rot30+scale0.8"] if args.quick else None
     res = evaluate(images=images, transforms=transforms, cfg=cfg, params=params, ratio=args.ratio)
     print(format_table(res))
+    tol = res["settings"]["tol"]
+    print(f"false matches within {2 * tol:g} px (localisation) / further off (descriptor): " + "; ".join(
+        f"{meth} {a['near_misses']} / {a['matches'] - a['correct'] - a['near_misses']}"
+        for meth, a in res["average"].items()))
     if args.json:
         write_json(args.json, res)
     return 0

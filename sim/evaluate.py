@@ -112,12 +112,15 @@ def score_pair(pts_a, desc_a, pts_b, desc_b, H, shape, ratio=MATCH_RATIO, tol=3.
         repeated = 0
     m = match(desc_a, desc_b, ratio)
     ok = correct_matches(pa[m[:, 0]], pb[m[:, 1]], H, tol) if len(m) else np.zeros(0, bool)
+    err = (np.hypot(*(apply_homography(H, pa[m[:, 0]]) - pb[m[:, 1]]).T) if len(m) else np.zeros(0))
     n_in = int(inside.sum())
     return {
         "features_a": int(len(pa)), "features_b": int(len(pb)),
         "mapped_inside": n_in, "repeated": repeated,
         "repeatability": repeated / n_in if n_in else 0.0,
         "matches": int(len(m)), "correct": int(ok.sum()),
+        # false matches that only just miss (tol < error <= 2 tol): localisation, not the descriptor
+        "near_misses": int(((err > tol) & (err <= 2 * tol)).sum()),
         "correct_rate": float(ok.mean()) if len(m) else 0.0,
     }
 
@@ -133,7 +136,7 @@ def _pool(rows: list) -> dict:
         "features_per_frame": (s("features_a") + s("features_b")) / (2 * len(rows)) if rows else 0.0,
         "mapped_inside": n_in, "repeated": s("repeated"),
         "repeatability": s("repeated") / n_in if n_in else 0.0,
-        "matches": matches, "correct": s("correct"),
+        "matches": matches, "correct": s("correct"), "near_misses": s("near_misses"),
         "correct_rate": s("correct") / matches if matches else 0.0,
         "mean_pair_rate": float(np.mean(rated)) if rated else 0.0,
     }

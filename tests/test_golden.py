@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from golden import DEFAULT, SiftConfig
-from golden.dog import decimate, dog, gauss_pass, gaussian, gaussian_fine, octave_cascade, pyramid
+from golden.dog import decimate, dog, dog_stats, gauss_pass, gaussian, gaussian_fine, octave_cascade, pyramid
 from golden.kp import REASONS, candidates, refine
 from golden.orimag import cordic, gradients, orimag_pyramid
 from golden.pipeline import run
@@ -64,6 +64,14 @@ def test_fine_gaussian_is_the_column_pass_rounded_lower():
             assert np.array_equal(fine[:3], row[:3].astype(np.int64) << f)      # border rows: centre tap
             assert np.abs(fine / 2 ** f - g).max() <= 0.5 + 0.5 / 2 ** f        # same value, two roundings
     assert np.array_equal(gaussian_fine(img, k, DEFAULT.replace(dog_frac_bits=0))[1], gaussian(img, k, DEFAULT))
+
+
+def test_dog_stats():
+    d = np.zeros((2, 4, 5), np.int16)
+    d[0, 0, :4] = [1, 2, 3, 31]
+    st = dog_stats([d], DEFAULT)[0]
+    assert st["saturated"] == 1 / 40 and st["p50"] == 2.5 and st["lsb_grey_levels"] == 0.5
+    assert dog_stats([np.zeros((1, 2, 2))], DEFAULT)[0]["p99"] == 0.0
 
 
 def test_dog_sign_and_saturation():
