@@ -50,10 +50,13 @@ class Gradient(wiring.Component):
     ``first`` always restarts the frame at (0, 0), and pixels before the first ``first`` after reset
     are dropped (``eol``/``last`` of the input are not needed).
 
-    Pipeline: input transfer (memory read issued) -> stage B (read data, pixel) -> output register.
-    Everything advances together when the output register is free or being emptied, so there is no
-    skid buffer; the throughput is one pixel per cycle and ``i.ready`` follows ``o.ready``
-    combinationally. Latency: 2 cycles from the input transfer of (x+1, y+1) to ``o.valid`` of (x, y).
+    Pipeline: input transfer (memory read issued) -> stage B (read data, pixel; the rows are written
+    back) -> stage C (read data registered, the differences) -> output register. The memory's read
+    data goes only to its write port and to registers: on the ECP5 proxy, a block RAM's
+    clock-to-out followed by the subtraction had limited OriMag to 90 MHz. Everything advances
+    together when the output register is free or being emptied, so there is no skid buffer; the
+    throughput is one pixel per cycle and ``i.ready`` follows ``o.ready`` combinationally. Latency:
+    3 cycles from the input transfer of (x+1, y+1) to ``o.valid`` of (x, y).
     """
 
     def __init__(self, width: int, height: int):
@@ -131,26 +134,39 @@ class Gradient(wiring.Component):
             with m.Else():
                 m.d.sync += running.eq(1)
 
-        # --- stage B -> output register ---
-        top = rd.data[1]         # G(x_b, y_b - 2)
-        mid = rd.data[0]         # G(x_b, y_b - 1)
-        dy_col = Signal(signed(9))
-        m.d.comb += dy_col.eq(b_pix - top)
-        # Output pixel (x_b - 1, y_b - 1), or (w - 1, y_b - 2) when x_b = 0.
-        produces = (b_y >= 2) | ((b_y == 1) & (b_x >= 1))
-        border = (b_x <= 1) | (b_y == 1) | (b_y >= h)
+        # --- stage B: the rows shift down in memory; the read data is registered into stage C ---
+        # (a memory's read data feeds no arithmetic: its clock-to-out is most of a cycle)
         with m.If(adv & b_valid):
-            m.d.sync += [mid1.eq(mid), mid2.eq(mid1), dyc1.eq(dy_col)]
-            # Shift the rows down; writes go to x_b while the next read is at x_b + 1 or 0 (w >= 3).
-            m.d.comb += [wr.addr.eq(b_x), wr.data[0].eq(b_pix), wr.data[1].eq(mid), wr.en.eq(b_y < h)]
+            # Writes go to x_b while the next read is at x_b + 1 or 0 (w >= 3).
+            m.d.comb += [wr.addr.eq(b_x), wr.data[0].eq(b_pix), wr.data[1].eq(rd.data[0]), wr.en.eq(b_y < h)]
+        c_valid = Signal()
+        c_x = Signal(range(w))
+        c_y = Signal(range(h + 2))
+        c_pix = Signal(unsigned(8))
+        c_top = Signal(unsigned(8))       # G(x_c, y_c - 2)
+        c_mid = Signal(unsigned(8))       # G(x_c, y_c - 1)
+        with m.If(adv):
+            m.d.sync += c_valid.eq(b_valid)
+            with m.If(b_valid):
+                m.d.sync += [c_x.eq(b_x), c_y.eq(b_y), c_pix.eq(b_pix),
+                             c_top.eq(rd.data[1]), c_mid.eq(rd.data[0])]
+
+        # --- stage C -> output register ---
+        dy_col = Signal(signed(9))
+        m.d.comb += dy_col.eq(c_pix - c_top)
+        # Output pixel (x_c - 1, y_c - 1), or (w - 1, y_c - 2) when x_c = 0.
+        produces = (c_y >= 2) | ((c_y == 1) & (c_x >= 1))
+        border = (c_x <= 1) | (c_y == 1) | (c_y >= h)
+        with m.If(adv & c_valid):
+            m.d.sync += [mid1.eq(c_mid), mid2.eq(mid1), dyc1.eq(dy_col)]
             with m.If(produces):
                 m.d.sync += [
                     self.o.valid.eq(1),
-                    self.o.payload.data.dx.eq(Mux(border, 0, mid - mid2)),
+                    self.o.payload.data.dx.eq(Mux(border, 0, c_mid - mid2)),
                     self.o.payload.data.dy.eq(Mux(border, 0, dyc1)),
-                    self.o.payload.first.eq((b_x == 1) & (b_y == 1)),
-                    self.o.payload.eol.eq(b_x == 0),
-                    self.o.payload.last.eq((b_x == 0) & (b_y == h + 1)),
+                    self.o.payload.first.eq((c_x == 1) & (c_y == 1)),
+                    self.o.payload.eol.eq(c_x == 0),
+                    self.o.payload.last.eq((c_x == 0) & (c_y == h + 1)),
                 ]
         return m
 
@@ -219,7 +235,7 @@ class OriMag(wiring.Component):
 
     ``i[n]``: the octave-n Gaussian image ``G[orimag_scale]`` (``cfg.octave_size(n)``), raster order with
     markers. ``o[n]``: :func:`hdl.layouts.orimag_layout` words in the same order and with the same markers.
-    Latency (idle block, octave 0): result of (x, y) leaves ``2 + cycles_per_pixel`` cycles after input
+    Latency (idle block, octave 0): result of (x, y) leaves ``3 + cycles_per_pixel`` cycles after input
     (x+1, y+1) (the last ``width + 1`` results of a frame after the frame's last pixel).
     Memory: ``16 * width`` bits of line buffer per octave (8960 bits for 320x240, 3 octaves).
     """

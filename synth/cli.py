@@ -116,7 +116,8 @@ def cmd_synth(args) -> int:
     elif not want_est:
         raise UserError("--no-plan without --estimate/--fmax leaves nothing to do")
     elif args.block != "top":
-        build_block(args.block, cfg)              # fail early on an unknown / missing block
+        probe = build_block(args.block, cfg)      # fail early on an unknown / missing block
+        probe._MustUse__silence = True            # built to be checked, not elaborated
     if want_est:
         blocks = [*TABLE_BLOCKS, "top"] if args.block == "top" else [args.block]
         if args.fmax_timeout <= 0:

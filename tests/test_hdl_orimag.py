@@ -217,7 +217,7 @@ def test_orimag_heavy_backpressure():
 
 
 def test_orimag_latency():
-    """Idle block: result (x, y) is valid 2 + cycles_per_pixel = 23 cycles after input (x+1, y+1)."""
+    """Idle block: result (x, y) is valid 3 + cycles_per_pixel = 24 cycles after input (x+1, y+1)."""
     cfg = SMALL
     dut = OriMag(cfg)
     w, h = cfg.octave_size(0)
@@ -243,7 +243,7 @@ def test_orimag_latency():
 
     sim.add_testbench(tb)
     sim.run()
-    assert outs[0] - ins[w + 1] == 2 + dut.cycles_per_pixel == 23
+    assert outs[0] - ins[w + 1] == 3 + dut.cycles_per_pixel == 24
 
 
 def test_budget_table():
