@@ -15,9 +15,9 @@ Choices where the paper is silent (also in README's "Design choices"):
   (0.63 to 1.59 for scales 1-3 with offsets), the ratio of the feature's blur to the blur of the
   image OriMag used, so the region covers the same scene area whatever the scale. ``scale_region=
   False`` is the paper's literal fixed 16x16-pixel region. Measured on the 35 pairs of
-  :mod:`sim.evaluate` (``siftrtl evaluate --param scale_region=0``): the fixed region has the same
-  pooled rate at ratio 0.6 (97.2 %) and more matches, all of them on the rotations, but it is not
-  scale invariant: the 0.7x scale pairs fall from 252 to 27 correct matches. ``spacing``
+  :mod:`sim.evaluate` (``siftrtl evaluate --param scale_region=0``): the fixed region has more
+  matches, all of them on the rotations, at a lower rate (97.2 % against 97.6 % at ratio 0.6), and it
+  is not scale invariant: the 0.7x scale pairs fall from 279 to 35 correct matches. ``spacing``
   multiplies the step (1 by default; 1.25-2.5 measured no better).
 * **Sampling.** Orientation is always taken at the nearest pixel (a 36-bin code cannot be
   interpolated); magnitude is bilinear (``mag_interp="bilinear"``, the default) or nearest.
@@ -38,12 +38,14 @@ Choices where the paper is silent (also in README's "Design choices"):
   sub-regions of 4x4 samples. Weights: magnitude x Gaussian window of sigma ``desc_sigma`` (8 =
   half the region, Lowe) x trilinear interpolation over (row, column, orientation) bins. The 128
   values (row-major over sub-regions, then orientation) are normalised to unit length, clamped at
-  ``clamp`` = 0.1, renormalised and quantised as ``min(255, round(512 v))`` (Lowe's procedure and
-  OpenCV's factor; Lowe clamps at 0.2). The hardware's gradients are coarse (36 orientation
-  codes, 10-bit magnitudes of 8-bit Gaussians) and a few strong edges dominate a descriptor more
-  than with float gradients; a lower clamp evens them out. Chosen on three of the five evaluation
-  photographs and checked on the other two (README, "Descriptor clamp"; ``siftrtl evaluate
-  --images ... --param clamp=C``); on all 35 pairs at ratio 0.6 Lowe's 0.2 gives 96.3 %, 0.1 97.2 %.
+  ``clamp`` = 0.2 and renormalised (Lowe), then, with ``root`` (the default), L1-normalised and
+  square-rooted (RootSIFT, Arandjelovic & Zisserman 2012: Euclidean distance between such vectors
+  is the Hellinger distance between the histograms), and quantised as ``min(255, round(512 v))``.
+  Measured on the 35 pairs of :mod:`sim.evaluate` (``siftrtl evaluate --param root=0``): RootSIFT
+  raises the correct-match rate from 96.3 % to 97.6 % at ratio 0.6 and from 82.2 % to 88.1 % at
+  0.8, with more correct matches at both; the hardware's coarse gradients (36 orientation codes,
+  10-bit magnitudes of 8-bit Gaussians) let a few strong edges dominate a plain descriptor. A lower
+  clamp trades correct matches for rate (README, "Descriptor normalisation").
 """
 
 from __future__ import annotations
@@ -70,7 +72,8 @@ class DescriptorParams:
     mag_interp: str = "bilinear"  #: "bilinear" or "nearest" sampling of the magnitude image
     scale_region: bool = True   #: stretch the region with the feature's scale inside the octave
     spacing: float = 1.0        #: grid step in octave pixels (1 = the paper's 16x16-pixel region)
-    clamp: float = 0.1          #: illumination clamp (Lowe's is 0.2; see the module docstring)
+    clamp: float = 0.2          #: Lowe's illumination clamp
+    root: bool = True           #: RootSIFT: square root of the L1-normalised descriptor (see the module docstring)
     quant: float = 512.0        #: byte quantisation factor
 
     def __post_init__(self):
@@ -234,5 +237,9 @@ def describe(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFAULT_
     vec = np.minimum(vec, p.clamp)
     norm = np.linalg.norm(vec, axis=1, keepdims=True)
     vec = vec / np.where(norm > 0, norm, 1.0)
+    if p.root:
+        # RootSIFT (Hellinger kernel): L1-normalise, square root; the result has unit L2 norm again.
+        l1 = vec.sum(axis=1, keepdims=True)
+        vec = np.sqrt(vec / np.where(l1 > 0, l1, 1.0))
     desc = np.minimum(np.round(vec * p.quant), 255).astype(np.uint8)
     return theta, desc

@@ -84,7 +84,7 @@ def test_bench_golden():
 def test_accuracy_acceptance():
     """Issue 2's accuracy goals on the full evaluation set (5 photographs x 7 warps, ratio 0.6): the
     golden pipeline (= the RTL) has >= 12 features on every frame, a pooled correct-match rate
-    >= 95 %, and stays within 3 points of OpenCV SIFT on the same pairs. Measured: 97.2 % vs 99.5 %."""
+    >= 95 %, and stays within 3 points of OpenCV SIFT on the same pairs. Measured: 97.6 % vs 99.5 %."""
     res = evaluate(progress=False)
     g, cv = res["average"]["golden"], res["average"]["opencv"]
     assert len(res["pairs"]) == 35

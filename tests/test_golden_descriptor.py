@@ -74,7 +74,7 @@ def test_rotation_invariance_pipeline_rot90():
     pixels differ by 1), so only part of the features reappear at the same place. Bound: >= 250
     features of A have a B feature within 1 px after mapping (measured 429 of 1124); of those >= 80 %
     have theta_B = theta_A - 90 within 10 degrees (measured 84 %) and >= 70 % have their counterpart
-    as nearest descriptor among all of B's (measured 76 %)."""
+    as nearest descriptor among all of B's (measured 78 %)."""
     a = load_image("coffee")[:239, :319]
     b = np.ascontiguousarray(np.rot90(a))
     ca, cb = cfg.replace(width=319, height=239), cfg.replace(width=239, height=319)
@@ -96,7 +96,7 @@ def test_rotation_invariance_pipeline_rot90():
                                     DescriptorParams(scale_region=True)])
 def test_shapes_norm_and_border(params):
     """Every feature gets a descriptor, even in a corner (samples outside carry no weight); the bytes
-    are Lowe-normalised (unit length after clamp 0.2, x512) so no entry exceeds ~0.2*512/|v|."""
+    have unit length x512 (Lowe's normalisation, then RootSIFT, which keeps the L2 norm at 1)."""
     fr = run(load_image("camera"), cfg)
     f = np.concatenate([fr.features, _one_feature(1, 1), _one_feature(cfg.width - 2, cfg.height - 2),
                         _one_feature(2, 2, octave=2, scale=1)])
@@ -106,6 +106,22 @@ def test_shapes_norm_and_border(params):
     norms = np.linalg.norm(d.astype(float), axis=1)
     assert np.all(np.abs(norms - 512) < 25), norms.min()
     assert d.max() <= 255
+
+
+def test_rootsift_is_the_root_of_the_l1_normalised_plain_descriptor():
+    """RootSIFT bytes = 512 sqrt(v / sum v) of the plain (Lowe-normalised, clamped) vector v: checked
+    against the plain bytes within their quantisation, and in the same order of entries."""
+    fr = run(load_image("coins"), cfg)
+    f = fr.features[:200]
+    _, plain = describe(fr.orimag, f, cfg, DescriptorParams(root=False))
+    _, root = describe(fr.orimag, f, cfg, DescriptorParams(root=True))
+    v = plain.astype(float) / 512
+    expect = 512 * np.sqrt(v / v.sum(axis=1, keepdims=True))
+    # |d sqrt(x)| <= |dx| / (2 sqrt(x)): plain bytes are rounded to 1/512, so compare where v >= 8/512.
+    big = plain >= 8
+    assert np.abs(root[big] - expect[big]).max() <= 2          # measured 1.4
+    assert np.all(np.abs(np.linalg.norm(root.astype(float), axis=1) - 512) < 25)
+    assert not np.array_equal(root, plain)
 
 
 def test_empty_and_order():
