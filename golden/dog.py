@@ -69,11 +69,8 @@ def gaussian(img: np.ndarray, kernel, cfg: SiftConfig) -> np.ndarray:
 def gaussian_fine(img: np.ndarray, kernel, cfg: SiftConfig):
     """``(G, F)``: the 8-bit Gaussian and the column pass's ``8 + dog_frac_bits``-bit result (int64)."""
     row = gauss_pass(img, kernel, cfg, axis=1)
-    f = cfg.dog_frac_bits
-    if not f:
-        g = gauss_pass(row, kernel, cfg, axis=0)
-        return g, g.astype(np.int64)
-    return gauss_pass(row, kernel, cfg, axis=0, frac=(0, f))
+    g, fine = gauss_pass(row, kernel, cfg, axis=0, frac=(0, cfg.dog_frac_bits))
+    return g, np.asarray(fine, dtype=np.int64)
 
 
 def octave_cascade(img: np.ndarray, octave: int, cfg: SiftConfig, fine: bool = False):

@@ -15,7 +15,7 @@ import os
 import cv2
 import numpy as np
 
-__all__ = ["FLANN_TREES", "FLANN_CHECKS", "match", "correct_matches", "read_homography"]
+__all__ = ["FLANN_TREES", "FLANN_CHECKS", "match", "match_errors", "correct_matches", "read_homography"]
 
 FLANN_KDTREE = 1
 FLANN_TREES = 4       #: randomised kd-trees
@@ -54,15 +54,20 @@ def apply_homography(H, pts) -> np.ndarray:
     return q[:, :2] / q[:, 2:3]
 
 
-def correct_matches(pts_a, pts_b, H, tol: float = 3.0) -> np.ndarray:
-    """Boolean per match: ``H @ pts_a[i]`` lies within ``tol`` pixels of ``pts_b[i]``.
+def match_errors(pts_a, pts_b, H) -> np.ndarray:
+    """Distance in pixels, per match, between ``H @ pts_a[i]`` and ``pts_b[i]``.
 
     ``pts_a`` and ``pts_b`` are the (m, 2) matched points (x, y), row i of each being match i."""
     a = np.asarray(pts_a, dtype=np.float64).reshape(-1, 2)
     b = np.asarray(pts_b, dtype=np.float64).reshape(-1, 2)
     if len(a) != len(b):
         raise ValueError(f"pts_a and pts_b must have one row per match, got {len(a)} and {len(b)}")
-    return np.hypot(*(apply_homography(H, a) - b).T) <= tol
+    return np.hypot(*(apply_homography(H, a) - b).T)
+
+
+def correct_matches(pts_a, pts_b, H, tol: float = 3.0) -> np.ndarray:
+    """Boolean per match: ``H @ pts_a[i]`` lies within ``tol`` pixels of ``pts_b[i]``."""
+    return match_errors(pts_a, pts_b, H) <= tol
 
 
 def read_homography(path) -> np.ndarray:

@@ -21,7 +21,8 @@ __all__ = ["main", "build_parser", "config_from_args"]
 
 
 # ---------------------------------------------------------------- configuration options
-def _parse_value(field: dataclasses.Field, text: str):
+def _parse_value(option: str, field: dataclasses.Field, text: str):
+    """``text`` read as the type of dataclass ``field`` (for ``option``, named in errors)."""
     t = field.type if isinstance(field.type, str) else getattr(field.type, "__name__", str(field.type))
     try:
         if field.name == "fifo_depths":
@@ -36,23 +37,31 @@ def _parse_value(field: dataclasses.Field, text: str):
             return int(text)
         if "float" in t:
             return None if text.lower() == "none" else float(text)
+        if t == "str":
+            return text
     except ValueError:
-        raise UserError(f"--set {field.name}: cannot read {text!r} as {t}") from None
-    raise UserError(f"--set {field.name}: unsupported type {t}")
+        raise UserError(f"{option} {field.name}: cannot read {text!r} as {t}") from None
+    raise UserError(f"{option} {field.name}: unsupported type {t}")
+
+
+def _overrides(items, cls, option: str, what: str) -> dict:
+    """``{field: value}`` from ``KEY=VALUE`` strings naming fields of dataclass ``cls``."""
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    kw = {}
+    for item in items or []:
+        if "=" not in item:
+            raise UserError(f"{option} takes KEY=VALUE, got {item!r}")
+        k, v = item.split("=", 1)
+        k = k.strip().replace("-", "_")
+        if k not in fields:
+            raise UserError(f"{option}: unknown {what} {k!r} (known: {', '.join(sorted(fields))})")
+        kw[k] = _parse_value(option, fields[k], v.strip())
+    return kw
 
 
 def config_from_args(args, **overrides) -> SiftConfig:
     """The SiftConfig of a command: defaults, then ``--set KEY=VALUE`` options, then ``overrides``."""
-    fields = {f.name: f for f in dataclasses.fields(SiftConfig)}
-    kw = {}
-    for item in getattr(args, "set", None) or []:
-        if "=" not in item:
-            raise UserError(f"--set takes KEY=VALUE, got {item!r}")
-        k, v = item.split("=", 1)
-        k = k.strip().replace("-", "_")
-        if k not in fields:
-            raise UserError(f"--set: unknown parameter {k!r} (known: {', '.join(sorted(fields))})")
-        kw[k] = _parse_value(fields[k], v.strip())
+    kw = _overrides(getattr(args, "set", None), SiftConfig, "--set", "parameter")
     kw.update({k: v for k, v in overrides.items() if v is not None})
     try:
         return SiftConfig(**kw)
@@ -65,27 +74,9 @@ def config_from_args(args, **overrides) -> SiftConfig:
 def descriptor_params_from_args(args):
     """The descriptor parameters of a command: ``golden.descriptor.DEFAULT_PARAMS`` with
     ``--param KEY=VALUE`` overrides (the software stage's knobs, not the hardware's)."""
-    from golden.descriptor import DEFAULT_PARAMS
+    from golden.descriptor import DEFAULT_PARAMS, DescriptorParams
 
-    fields = {f.name: f for f in dataclasses.fields(DEFAULT_PARAMS)}
-    kw = {}
-    for item in getattr(args, "param", None) or []:
-        if "=" not in item:
-            raise UserError(f"--param takes KEY=VALUE, got {item!r}")
-        k, v = (t.strip() for t in item.split("=", 1))
-        k = k.replace("-", "_")
-        if k not in fields:
-            raise UserError(f"--param: unknown descriptor parameter {k!r} (known: {', '.join(sorted(fields))})")
-        kind = type(getattr(DEFAULT_PARAMS, k))
-        try:
-            if kind is bool:
-                if v.lower() not in ("1", "true", "yes", "on", "0", "false", "no", "off"):
-                    raise ValueError(v)
-                kw[k] = v.lower() in ("1", "true", "yes", "on")
-            else:
-                kw[k] = kind(v)
-        except ValueError:
-            raise UserError(f"--param {k}: cannot read {v!r} as {kind.__name__}") from None
+    kw = _overrides(getattr(args, "param", None), DescriptorParams, "--param", "descriptor parameter")
     try:
         return dataclasses.replace(DEFAULT_PARAMS, **kw)
     except ValueError as e:

@@ -29,7 +29,7 @@ import numpy as np
 from golden.config import DEFAULT, SiftConfig
 from golden.descriptor import DEFAULT_PARAMS, DescriptorParams, describe
 from golden.features import feature_positions
-from golden.match import MATCH_RATIO, apply_homography, correct_matches, match
+from golden.match import MATCH_RATIO, apply_homography, match, match_errors
 
 from .io import DATA, PHOTOS
 
@@ -111,8 +111,8 @@ def score_pair(pts_a, desc_a, pts_b, desc_b, H, shape, ratio=MATCH_RATIO, tol=3.
     else:
         repeated = 0
     m = match(desc_a, desc_b, ratio)
-    ok = correct_matches(pa[m[:, 0]], pb[m[:, 1]], H, tol) if len(m) else np.zeros(0, bool)
-    err = (np.hypot(*(apply_homography(H, pa[m[:, 0]]) - pb[m[:, 1]]).T) if len(m) else np.zeros(0))
+    err = match_errors(pa[m[:, 0]], pb[m[:, 1]], H) if len(m) else np.zeros(0)
+    ok = err <= tol                 # golden.match.correct_matches
     n_in = int(inside.sum())
     return {
         "features_a": int(len(pa)), "features_b": int(len(pb)),
