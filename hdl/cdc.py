@@ -29,7 +29,10 @@ class AsyncStream(wiring.Component):
 
     def __init__(self, shape, depth: int, *, w_domain: str, r_domain: str):
         self.shape = shape
-        self.fifo = AsyncFIFO(width=Shape.cast(shape).width, depth=depth, w_domain=w_domain, r_domain=r_domain)
+        # AsyncFIFO's gray-coded pointers need two entries at least (a 1-deep one does not elaborate);
+        # a user that needs exactly one word caps its writes itself (hdl.kp.fifo.KpFifo does).
+        self.fifo = AsyncFIFO(width=Shape.cast(shape).width, depth=max(2, depth), w_domain=w_domain,
+                              r_domain=r_domain)
         self.depth = self.fifo.depth
         super().__init__({
             "i": In(stream.Signature(shape)),

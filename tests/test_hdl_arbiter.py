@@ -100,3 +100,15 @@ def test_back_pressure():
 def test_single_input():
     out, _ = run(1, [[1, 2, 3]], stall=0.3)
     assert out == [(0, 1), (0, 2), (0, 3)]
+
+
+def test_index_width_and_bad_count():
+    """The index field is exactly as wide as the input count needs (1 bit for one or two inputs)."""
+    import pytest
+
+    from hdl.kp.arbiter import arbiter_layout
+    pay = data.StructLayout({"v": unsigned(4)})
+    assert [arbiter_layout(n, pay)["index"].shape.width for n in (1, 2, 3, 4, 5, 8, 9)] == [1, 1, 2, 2, 3, 3, 4]
+    assert LowestFirstArbiter(3, pay).o.payload.shape()["payload"].shape == pay
+    with pytest.raises(ValueError, match="arbiter needs at least one input, got 0"):
+        LowestFirstArbiter(0, pay)

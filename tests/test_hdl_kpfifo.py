@@ -17,6 +17,12 @@ from tests.conftest import photo
 from tests.test_hdl_kp import FIELDS, dog_words, interleave, sort_golden, to_features
 
 
+MON = ("level", "max_level", "max_level_total", "overflow", "dropped", "frames", "written")
+#: frame B's maximum level in test_exact_depth_drop_and_resync (the estimate's synchroniser latency at
+#: these clock ratios; pinned so that a change in the estimate shows)
+B_MAX_LEVEL = 4
+
+
 def word(k, first=0):
     return {"data": [k % 32, (k // 32) % 32, 1, 2, 3], "first": first, "eol": 0, "last": 0}
 
@@ -52,8 +58,7 @@ def test_exact_depth_drop_and_resync():
         ctx.set(dut.i.valid, 0)
         for _ in range(4):
             await ctx.tick("pixel")
-        res["a"] = {k: ctx.get(dut.monitor[k]) for k in ("level", "max_level", "max_level_total",
-                                                            "overflow", "dropped")}
+        res["a"] = {k: ctx.get(dut.monitor[k]) for k in MON}
         res["release"] = True
         for _ in range(40):                       # the reader drains while frame A's rest would come
             await ctx.tick("pixel")
@@ -68,8 +73,7 @@ def test_exact_depth_drop_and_resync():
         ctx.set(dut.i.valid, 0)
         for _ in range(30):
             await ctx.tick("pixel")
-        res["b"] = {k: ctx.get(dut.monitor[k]) for k in ("level", "max_level", "max_level_total",
-                                                            "overflow", "dropped")}
+        res["b"] = {k: ctx.get(dut.monitor[k]) for k in MON}
 
     async def reader(ctx):
         while not res.get("release"):
@@ -83,10 +87,15 @@ def test_exact_depth_drop_and_resync():
     sim.add_testbench(reader)
     sim.run()
     a, b = res["a"], res["b"]
-    assert a == {"level": 5, "max_level": 5, "max_level_total": 5, "overflow": 1, "dropped": 7}, a
+    # frame A: 5 of its 12 words written (the prefix Kp gets), 7 dropped; one frame start offered
+    assert a == {"level": 5, "max_level": 5, "max_level_total": 5, "overflow": 1, "dropped": 7,
+                 "frames": 1, "written": 5}, a
     assert got == [(0, 1), (1, 0), (2, 0), (3, 0), (4, 0), (200, 1), (201, 0), (202, 0), (203, 0)], got
+    # frame B: all 4 words written; its maximum restarts with it (1 at its first word, then each write
+    # counts until the reads come back through the synchroniser, 3-4 write cycles later: at most 4)
     assert b["overflow"] == 1 and b["dropped"] == 10 and b["level"] == 0, b
-    assert b["max_level"] >= 1 and b["max_level_total"] == 5, b
+    assert b["frames"] == 2 and b["written"] == 4 and b["max_level_total"] == 5, b
+    assert 1 <= b["max_level"] <= 4 and b["max_level"] == B_MAX_LEVEL, b
 
 
 def test_overflow_then_clean_frame():
@@ -175,3 +184,61 @@ def test_overflow_then_clean_frame():
     g1 = {tuple(int(r[k]) for k in FIELDS) for r in gold1}
     assert all(tuple(f[k] for k in FIELDS) in g1 for f in feats[1])
     assert 0 < len(feats[1]) < len(gold1)
+
+
+def _burst(dut, words, reads=False, ticks=20):
+    """Offer ``words`` (payload dicts) one per pixel clock, then idle; return the monitor and what the
+    read side delivered (``reads``: a reader always ready from the start)."""
+    sim = Simulator(FifoTop(dut))
+    sim.add_clock(1e-8, domain="pixel")
+    sim.add_clock(0.3e-8, domain="kp")
+    got, res = [], {}
+
+    async def writer(ctx):
+        for w in words:
+            ctx.set(dut.i.payload, w)
+            ctx.set(dut.i.valid, 1)
+            await ctx.tick("pixel")
+        ctx.set(dut.i.valid, 0)
+        for _ in range(ticks):
+            await ctx.tick("pixel")
+        res["mon"] = {k: ctx.get(dut.monitor[k]) for k in MON}
+
+    async def reader(ctx):
+        ctx.set(dut.o.ready, int(reads))
+        while True:
+            _, _, valid, payload = await ctx.tick("kp").sample(dut.o.valid, dut.o.payload)
+            if valid and reads:
+                got.append(payload)
+
+    sim.add_testbench(writer)
+    sim.add_testbench(reader, background=True)
+    sim.run()
+    return res["mon"], got
+
+
+def test_depth_one_and_its_monitors():
+    """The smallest FIFO: one word kept, the rest of the frame dropped and counted; a second frame start
+    is counted even when it finds no room (and is dropped with its frame)."""
+    dut = KpFifo(DEFAULT, 1)
+    mon, _ = _burst(dut, [word(0, 1), word(1), word(2), word(3, 1), word(4)])
+    assert mon == {"level": 1, "max_level": 1, "max_level_total": 1, "overflow": 1, "dropped": 4,
+                   "frames": 2, "written": 0}, mon
+
+
+def test_other_payload_layout_passes_through():
+    """``layout=``: any payload with a ``first`` bit is carried unchanged (here 12 data bits)."""
+    from amaranth.lib import data
+    lay = data.StructLayout({"data": 12, "first": 1})
+    dut = KpFifo(DEFAULT, 8, layout=lay)
+    assert dut.i.payload.shape() == lay and dut.o.payload.shape() == lay
+    words = [{"data": 4095 - 17 * k, "first": int(k == 0)} for k in range(6)]
+    mon, got = _burst(dut, words, reads=True)
+    assert [(int(p.data), int(p.first)) for p in got] == [(w["data"], w["first"]) for w in words]
+    assert mon["written"] == 6 and mon["frames"] == 1 and mon["dropped"] == 0 and not mon["overflow"]
+
+
+def test_bad_depth():
+    import pytest
+    with pytest.raises(ValueError, match="FIFO depth must be >= 1, got 0"):
+        KpFifo(DEFAULT, 0)

@@ -36,7 +36,6 @@ class LowestFirstArbiter(wiring.Component):
         if n < 1:
             raise ValueError(f"arbiter needs at least one input, got {n}")
         self.n = n
-        self.payload_layout = payload_layout
         super().__init__({
             "i": In(stream.Signature(payload_layout)).array(n),
             "o": Out(stream.Signature(arbiter_layout(n, payload_layout))),

@@ -60,7 +60,6 @@ class KpFifo(wiring.Component):
                  layout=None, count_bits: int = 16):
         if depth < 1:
             raise ValueError(f"FIFO depth must be >= 1, got {depth}")
-        self.cfg = cfg
         self.depth = depth
         self.w_domain = w_domain
         self.r_domain = r_domain
