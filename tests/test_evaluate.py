@@ -102,6 +102,9 @@ def test_accuracy_acceptance(test_set_result):
     assert g8["correct"] >= c8["correct"], (g8["correct"], c8["correct"])
     assert g6["rate"] >= c6["rate"] - 0.01, (g6["rate"], c6["rate"])
     assert g["repeatability"] >= cv["repeatability"], (g["repeatability"], cv["repeatability"])
+    # README's golden figures pinned: rates within 1 point, correct matches within 10 %
+    assert g6["rate"] == pytest.approx(0.990, abs=0.01) and g8["rate"] == pytest.approx(0.950, abs=0.01)
+    assert g6["correct"] == pytest.approx(30544, rel=0.1) and g8["correct"] == pytest.approx(43561, rel=0.1)
     # the real stereo pairs (a true viewpoint change, disparity ground truth) are in it and score
     stereo = [p for p in res["pairs"] if p["kind"] == "stereo"]
     assert len(stereo) == 3 and all(p["golden"]["by_ratio"]["0.8"]["correct"] > 0 for p in stereo)

@@ -186,9 +186,10 @@ def test_overflow_then_clean_frame():
     assert 0 < len(feats[1]) < len(gold1)
 
 
-def _burst(dut, words, reads=False, ticks=20):
-    """Offer ``words`` (payload dicts) one per pixel clock, then idle; return the monitor and what the
-    read side delivered (``reads``: a reader always ready from the start)."""
+def _burst(dut, words, reads=False, ticks=20, read_after=0):
+    """Offer ``words`` (payload dicts; ``None``: a pixel clock with nothing) one per pixel clock, then
+    idle; return the monitor and what the read side delivered (``reads``: a reader ready after
+    ``read_after`` Kp clocks)."""
     sim = Simulator(FifoTop(dut))
     sim.add_clock(1e-8, domain="pixel")
     sim.add_clock(0.3e-8, domain="kp")
@@ -196,8 +197,9 @@ def _burst(dut, words, reads=False, ticks=20):
 
     async def writer(ctx):
         for w in words:
-            ctx.set(dut.i.payload, w)
-            ctx.set(dut.i.valid, 1)
+            if w is not None:
+                ctx.set(dut.i.payload, w)
+            ctx.set(dut.i.valid, int(w is not None))
             await ctx.tick("pixel")
         ctx.set(dut.i.valid, 0)
         for _ in range(ticks):
@@ -205,6 +207,8 @@ def _burst(dut, words, reads=False, ticks=20):
         res["mon"] = {k: ctx.get(dut.monitor[k]) for k in MON}
 
     async def reader(ctx):
+        for _ in range(read_after):
+            await ctx.tick("kp")
         ctx.set(dut.o.ready, int(reads))
         while True:
             _, _, valid, payload = await ctx.tick("kp").sample(dut.o.valid, dut.o.payload)
@@ -224,6 +228,27 @@ def test_depth_one_and_its_monitors():
     mon, _ = _burst(dut, [word(0, 1), word(1), word(2), word(3, 1), word(4)])
     assert mon == {"level": 1, "max_level": 1, "max_level_total": 1, "overflow": 1, "dropped": 4,
                    "frames": 2, "written": 0}, mon
+
+
+def test_frame_whose_first_word_found_no_room_is_dropped_whole():
+    """Frame A overflows a 2-word FIFO; frame B's ``first`` word arrives while it is still full and is
+    dropped, so the rest of B is dropped too even after the reader has made room (a frame reaches Kp from
+    its ``first`` word or not at all); B's start does not restart the frame's maximum."""
+    dut = KpFifo(DEFAULT, 2)
+    words = [word(0, 1), word(1), word(2), word(10, 1)] + [None] * 30 + [word(11), word(12)]
+    mon, got = _burst(dut, words, reads=True, read_after=12)
+    assert [(int(p.data[0]), int(p.first)) for p in got] == [(0, 1), (1, 0)]
+    assert mon == {"level": 0, "max_level": 2, "max_level_total": 2, "overflow": 1, "dropped": 4,
+                   "frames": 2, "written": 0}, mon
+
+
+def test_one_word_frame_max_level_and_widths():
+    """A frame of one word into an empty FIFO peaks at exactly 1; the monitor's fields are as wide as
+    the status readout expects (level up to the depth, a 16-bit drop count by default)."""
+    dut = KpFifo(DEFAULT, 127)
+    assert len(dut.monitor.level) == 7 and len(dut.monitor.max_level) == 7 and len(dut.monitor.dropped) == 16
+    mon, got = _burst(dut, [word(5, 1)], reads=True)
+    assert len(got) == 1 and mon["max_level"] == 1 and mon["level"] == 0 and mon["written"] == 1, mon
 
 
 def test_other_payload_layout_passes_through():

@@ -246,7 +246,7 @@ def test_estimate_small_block():
     assert row["ram_bits"] == 320 * 8 and row["memories"] == 1
     assert row["m4k"] + row["m512"] >= 1
     assert row["registers"] < 200, "line buffer must be RAM, not flip-flops"
-    assert 10 < row["aluts"] < 2000
+    assert row["aluts"] == pytest.approx(18, rel=0.1)     # measured: 18 ALUTs, 34 registers
     assert row["mult18"] >= 0.5
     assert 0 < row["pct"]["aluts"] < 5 and row["pct"]["ram_bits"] == pytest.approx(100 * 2560 / 2_544_192)
 
@@ -258,7 +258,9 @@ def test_estimate_report_and_skips(monkeypatch):
     assert [r["block"] for r in est["blocks"]] == ["cordic"] and "ghost" in est["skipped"]
     assert est["device"] == "EP2S60F672C3" and est["capacity"]["mult18"] == 144
     r = est["blocks"][0]
-    assert r["aluts"] > 50 and r["registers"] > 50 and r["ram_bits"] == 0
+    # README "FPGA resources": the CORDIC's 312 ALUTs / 124 registers, pinned within 10 %
+    assert r["aluts"] == pytest.approx(312, rel=0.1) and r["registers"] == pytest.approx(124, rel=0.1)
+    assert r["ram_bits"] == 0
     json.dumps(est)
     table = format_table(est)
     assert "cordic" in table and "skipped ghost" in table
@@ -321,4 +323,5 @@ def test_fmax_proxy_small_block():
     from synth.estimate import fmax_block
 
     f = fmax_block("arbiter", SMALL)
-    assert list(f) == ["kp"] and 50 < f["kp"] < 1000       # the arbiter runs in kp; ECP5 MHz
+    # the arbiter runs in kp; README "FPGA resources": 241.7 MHz on the ECP5 proxy, pinned within 10 %
+    assert list(f) == ["kp"] and f["kp"] == pytest.approx(241.7, rel=0.1)

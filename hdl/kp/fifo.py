@@ -64,7 +64,6 @@ class KpFifo(wiring.Component):
         self.w_domain = w_domain
         self.r_domain = r_domain
         self.layout = dog_layout(cfg) if layout is None else layout
-        self.count_bits = count_bits
         super().__init__({
             "i": In(stream.Signature(self.layout)),
             "o": Out(stream.Signature(self.layout)),
