@@ -209,6 +209,8 @@ class SiftConfig:
             v = getattr(self, name)
             need(isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= 1,
                  f"{name} must be a positive integer, got {v!r}")
+        need(self.ori_bins % 2 == 0, f"ori_bins must be even (half a turn is a whole number of bins), "
+                                     f"got {self.ori_bins}")
         need(self.kernel_taps == 7, f"kernel_taps must be 7 (the paper's 7x7 filter), got {self.kernel_taps}")
         need(self.scales >= 4, f"scales must be >= 4 (three DoG images per extremum test), got {self.scales}")
         need(self.sigma_in >= 0 and self.sigma0 > self.sigma_in,

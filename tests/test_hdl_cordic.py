@@ -223,3 +223,75 @@ def test_other_iteration_counts():
         dut = Cordic(cfg)
         assert dut.cycles_per_pixel == 1 + 4 * n
         check_cordic(pairs, cfg)
+
+
+def test_result_waits_in_its_register_while_the_sink_is_not_ready():
+    """With the sink not ready, the result is still computed into the output register and shown on ``o``
+    after ``latency`` cycles (valid, held, unchanged); ``busy`` is 0 when idle, 1 while a pixel is inside
+    and while its result waits, and 0 again once it is taken."""
+    dut = Cordic(DEFAULT)
+    sim = Simulator(dut)
+    sim.add_clock(1e-8)
+    trace = {}
+    gm, gb = cordic(np.array([-100]), np.array([37]), DEFAULT)
+
+    async def tb(ctx):
+        ctx.set(dut.o.ready, 0)
+        await ctx.tick()
+        trace["idle_busy"] = ctx.get(dut.busy)
+        ctx.set(dut.i.payload, {"dx": -100, "dy": 37})
+        ctx.set(dut.i.valid, 1)
+        await ctx.tick()
+        ctx.set(dut.i.valid, 0)
+        valid_at, busy = [], []
+        for c in range(40):
+            valid_at.append(ctx.get(dut.o.valid))
+            busy.append(ctx.get(dut.busy))
+            await ctx.tick()
+        trace["valid"], trace["busy"] = valid_at, busy
+        trace["payload"] = (ctx.get(dut.o.payload.mag), ctx.get(dut.o.payload.ori))
+        ctx.set(dut.o.ready, 1)
+        await ctx.tick()
+        ctx.set(dut.o.ready, 0)
+        await ctx.tick()
+        trace["after"] = (ctx.get(dut.o.valid), ctx.get(dut.busy))
+
+    sim.add_testbench(tb)
+    sim.run()
+    lat = dut.latency - 1          # counted from the cycle after the transfer
+    assert trace["idle_busy"] == 0
+    assert trace["valid"] == [0] * lat + [1] * (40 - lat), trace["valid"]
+    assert all(trace["busy"]), trace["busy"]
+    assert trace["payload"] == (int(gm[0]), int(gb[0]))
+    assert trace["after"] == (0, 0)
+
+
+def test_constructor_checks():
+    """Impossible formats are refused with the reason; the smallest legal ones are accepted."""
+    import pytest
+    with pytest.raises(ValueError, match=r"^ori_frac_bits must be >= 1 \(the bin rounding adds half a bin\)$"):
+        Cordic(DEFAULT.replace(ori_frac_bits=0))
+    Cordic(DEFAULT.replace(ori_frac_bits=1))
+    # 5 iterations of u9 vectors reach 595.8 grey levels: 10 bits (sign included) cannot hold it, 11 can
+    with pytest.raises(ValueError, match=r"^CORDIC internal format 10\.8 cannot hold the worst-case vector "
+                                         r"length 595\.8$"):
+        Cordic(DEFAULT.replace(cordic_int_bits=10))
+    assert Cordic(DEFAULT.replace(cordic_int_bits=11)).xy_shape == signed(19)
+    # one iteration of (-256, -256): x = 2 * 256 << 8 = 2^17 exactly, one more than 10.8 holds
+    with pytest.raises(ValueError, match=r"^CORDIC internal format 10\.8 cannot hold the worst-case vector "
+                                         r"length 512\.0$"):
+        Cordic(DEFAULT.replace(cordic_iterations=1, cordic_int_bits=10))
+    with pytest.raises(ValueError, match=r"ori_bins must be even"):
+        DEFAULT.replace(ori_bins=33)
+
+
+def test_other_orientation_bins():
+    """32 and 72 bins: the orientation port is as narrow as the bins allow and the RTL equals golden."""
+    rng = np.random.default_rng(7)
+    pairs = np.concatenate([rng.integers(-255, 256, size=(30, 2)), np.array(CORNERS)])
+    for bins, width in ((32, 5), (72, 7)):
+        cfg = DEFAULT.replace(ori_bins=bins)
+        dut = Cordic(cfg)
+        assert len(dut.o.payload.ori) == width and len(dut.o.payload.mag) == cfg.mag_bits
+        assert len(dut.i.payload.dx) == len(dut.i.payload.dy) == 9     # eq. 8-9: differences of u8 pixels
+        check_cordic(pairs, cfg)

@@ -76,8 +76,6 @@ class Cordic(wiring.Component):
     def __init__(self, cfg, tag_shape=None):
         n = cfg.cordic_iterations
         f = cfg.cordic_frac_bits
-        if len(cfg.cordic_atan) != n:
-            raise ValueError(f"cfg.cordic_atan has {len(cfg.cordic_atan)} entries for {n} iterations")
         if cfg.ori_frac_bits < 1:
             raise ValueError("ori_frac_bits must be >= 1 (the bin rounding adds half a bin)")
         self.cfg = cfg
@@ -97,12 +95,8 @@ class Cordic(wiring.Component):
         zmax = cfg.cordic_half_turn + sum(cfg.cordic_atan)
         self.z_shape = signed(zmax.bit_length() + 1)
         # The rounded bin q lies in [-(sum atan + half)/2^fb, (half_turn + sum atan + half)/2^fb]; sum(atan)
-        # < 0.28 turn, so one conditional +bins is the whole "mod bins".
-        fb = cfg.ori_frac_bits
-        self.q_min = (-sum(cfg.cordic_atan) + (1 << (fb - 1))) >> fb
-        self.q_max = (zmax + (1 << (fb - 1))) >> fb
-        if not (-cfg.ori_bins <= self.q_min and self.q_max < cfg.ori_bins):
-            raise ValueError("orientation accumulator range exceeds one turn")
+        # < 100 degrees for any number of iterations (the series converges to 99.88), so q stays inside
+        # (-bins, bins) and one conditional +bins is the whole "mod bins".
         super().__init__({
             "i": In(stream.Signature(cordic_in_layout(tag_shape))),
             "o": Out(stream.Signature(cordic_out_layout(cfg, tag_shape))),

@@ -1,0 +1,134 @@
+"""Mutation testing of the RTL, one block at a time (README "Mutation testing").
+
+    python -m tests.mutation [BLOCK ...] [--out DIR] [--children N]
+
+For each block (default: all of :data:`BLOCKS`) a copy of the project is made in ``DIR/BLOCK`` whose
+``[tool.mutmut]`` mutates only that block's files and runs only that block's RTL-vs-golden tests under
+pysim (``pytest -x``: a mutant is killed by its first failing test); then ``mutmut run`` and
+``mutmut results --all true``. ``DIR/summary.json`` and the printed table give, per block, the mutants
+killed, timed out (the test hung: also a detection), survived, and without a covering test. Survivors
+are listed in ``DIR/BLOCK/survivors.txt`` with their diffs (``mutmut show``) for the README's review.
+
+The root ``pyproject.toml``'s ``[tool.mutmut]`` runs every block in one ``mutmut run`` instead (slower:
+every mutant then meets all the blocks' tests).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import subprocess
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+#: block -> (files mutated, pytest selection)
+BLOCKS = {
+    "arbiter": (["hdl/kp/arbiter.py"], ["tests/test_hdl_arbiter.py"]),
+    "kpfifo": (["hdl/kp/fifo.py"], ["tests/test_hdl_kpfifo.py"]),
+    "cordic": (["hdl/orimag/cordic.py"],
+               ["tests/test_hdl_cordic.py", "tests/test_hdl_orimag.py", "tests/test_camera.py",
+                "-k", "not exhaustive and not verilator and not whole_frames and not vga"]),
+    "gauss": (["hdl/dog/gauss.py"], ["tests/test_hdl_dog.py", "-k", "filter"]),
+    "cascade": (["hdl/dog/cascade.py"], ["tests/test_hdl_dog.py", "-k", "dog_block or decimator"]),
+    "kp": (["hdl/kp/core.py", "hdl/kp/refine.py", "hdl/kp/extremum.py"], ["tests/test_hdl_kp.py"]),
+}
+
+COPY = ["golden", "hdl", "sim", "synth", "tests", "pyproject.toml", "README.md"]
+
+
+def _config(files, selection) -> str:
+    q = lambda xs: "[" + ", ".join(json.dumps(x) for x in xs) + "]"   # noqa: E731
+    return ("[tool.mutmut]\n"
+            'source_paths = ["hdl"]\n'
+            f"only_mutate = {q(files)}\n"
+            'also_copy = ["golden", "sim", "synth"]\n'
+            f"pytest_add_cli_args_test_selection = {q(selection)}\n"
+            'pytest_add_cli_args = ["-n", "0", "-p", "no:cacheprovider", "-p", "no:warnings"]\n'
+            'disable_mutation_types = ["string.lower", "string.upper", "string.wrap", "string.method.swap"]\n')
+
+
+def prepare(block: str, out: Path) -> Path:
+    files, selection = BLOCKS[block]
+    d = out / block
+    shutil.rmtree(d, ignore_errors=True)
+    d.mkdir(parents=True)
+    for name in COPY:
+        src = ROOT / name
+        if src.is_dir():
+            shutil.copytree(src, d / name, ignore=shutil.ignore_patterns("__pycache__", "mutants"))
+        else:
+            shutil.copy2(src, d / name)
+    text = (d / "pyproject.toml").read_text()
+    start = text.index("\n[tool.mutmut]\n") + 1
+    nxt = text.find("\n[", start + 1)
+    rest = "" if nxt < 0 else text[nxt:]
+    (d / "pyproject.toml").write_text(text[:start] + _config(files, selection) + rest)
+    return d
+
+
+def results(d: Path) -> dict[str, str]:
+    r = subprocess.run(["mutmut", "results", "--all", "true"], cwd=d, capture_output=True, text=True)
+    out = {}
+    for line in r.stdout.splitlines():
+        name, sep, status = line.strip().rpartition(": ")
+        if sep and "__mutmut_" in name:
+            out[name] = status
+    return out
+
+
+def run_block(block: str, out: Path, children: int) -> dict:
+    d = prepare(block, out)
+    t = time.time()
+    with open(d / "run.log", "w") as log:
+        subprocess.run(["mutmut", "run", "--max-children", str(children)], cwd=d, stdout=log,
+                       stderr=subprocess.STDOUT)
+    res = results(d)
+    counts = Counter(res.values())
+    survivors = [n for n, s in res.items() if s not in ("killed", "timeout")]
+    with open(d / "survivors.txt", "w") as f:
+        for n in survivors:
+            diff = subprocess.run(["mutmut", "show", n], cwd=d, capture_output=True, text=True).stdout
+            lines = [ln for ln in diff.splitlines() if ln[:1] in "+-" and ln[:3] not in ("+++", "---")]
+            f.write(f"{n}: {res[n]}\n" + "\n".join(lines) + "\n\n")
+    return {"block": block, "files": BLOCKS[block][0], "mutants": len(res), "killed": counts["killed"],
+            "timeout": counts["timeout"], "survived": counts["survived"], "no_tests": counts["no tests"],
+            "other": {k: v for k, v in counts.items()
+                      if k not in ("killed", "timeout", "survived", "no tests")},
+            "wall_s": round(time.time() - t, 1)}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m tests.mutation", description=__doc__.splitlines()[0])
+    p.add_argument("blocks", nargs="*", metavar="BLOCK", help=f"default: {' '.join(BLOCKS)}")
+    p.add_argument("--out", type=Path, default=ROOT / "mutation")
+    p.add_argument("--children", type=int, default=2)
+    a = p.parse_args(argv)
+    unknown = [b for b in a.blocks if b not in BLOCKS]
+    if unknown:
+        p.error(f"unknown block {unknown[0]!r} (blocks: {', '.join(BLOCKS)})")
+    if shutil.which("mutmut") is None:
+        p.error("mutmut not installed: pip install -e '.[dev]'")
+    a.out.mkdir(parents=True, exist_ok=True)
+    summary_path = a.out / "summary.json"
+    summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
+    for b in a.blocks or list(BLOCKS):
+        print(f"{b}: mutating {' '.join(BLOCKS[b][0])} ...", flush=True)
+        summary[b] = run_block(b, a.out, a.children)
+        summary_path.write_text(json.dumps(summary, indent=1) + "\n")
+    print(f"{'block':<8} {'mutants':>7} {'killed':>7} {'timeout':>7} {'survived':>8} {'no tests':>8}  score")
+    for r in summary.values():
+        det = r["killed"] + r["timeout"]
+        tested = det + r["survived"]
+        print(f"{r['block']:<8} {r['mutants']:>7} {r['killed']:>7} {r['timeout']:>7} {r['survived']:>8} "
+              f"{r['no_tests']:>8}  {100 * det / max(1, tested):.1f} %")
+    print(f"survivors: {a.out}/BLOCK/survivors.txt; summary: {summary_path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
