@@ -99,6 +99,22 @@ def test_filter_fine_widths(row, frac, rnd):
         assert "fine" not in dut.o.payload.shape().members and np.array_equal(f, g)
 
 
+def test_filter_stream_layouts():
+    """The filter's ports carry the paper's 8-bit Gaussian pixel and one-bit frame markers (what the
+    subtractors, the decimator and OriMag connect to); ``fine`` and ``side`` appear only when asked for."""
+    from amaranth.hdl import Shape
+    from hdl.dog.gauss import gauss_layout
+    plain = {"data": unsigned(8), "first": unsigned(1), "eol": unsigned(1), "last": unsigned(1)}
+    def widths(layout):
+        return {k: Shape.cast(f.shape) for k, f in layout}
+    assert widths(gauss_layout()) == plain
+    assert widths(gauss_layout(unsigned(5))) == {**plain, "side": unsigned(5)}
+    assert widths(gauss_layout(None, 7)) == {**plain, "fine": unsigned(15)}
+    k = DEFAULT.kernels[0][1]
+    dut = GaussianFilter(DEFAULT.replace(dog_frac_bits=0, dog_round_bits=0), k, FW, FH)
+    assert widths(dut.i.payload.shape()) == plain and widths(dut.o.payload.shape()) == plain
+
+
 def test_filter_sideband_gaps_stalls_odd_size():
     """The sideband leaves with the output pixel of the same (x, y); gaps and stalls change nothing."""
     w, h = 9, 7                               # odd, and the smallest legal height
