@@ -1,6 +1,6 @@
 """Mutation testing of the RTL, one block at a time (README "Mutation testing").
 
-    python -m tests.mutation [BLOCK ...] [--out DIR] [--children N]
+    python -m tests.mutation [BLOCK ...] [--out DIR] [--children N] [--every K]
 
 For each block (default: all of :data:`BLOCKS`) a copy of the project is made in ``DIR/BLOCK`` whose
 ``[tool.mutmut]`` mutates only that block's files and runs only that block's RTL-vs-golden tests under
@@ -8,6 +8,9 @@ pysim (``pytest -x``: a mutant is killed by its first failing test); then ``mutm
 ``mutmut results --all true``. ``DIR/summary.json`` and the printed table give, per block, the mutants
 killed, timed out (the test hung: also a detection), survived, and without a covering test. Survivors
 are listed in ``DIR/BLOCK/survivors.txt`` with their diffs (``mutmut show``) for the README's review.
+
+``--every K`` (2, 5 or 10) runs a systematic sample: the mutants whose number is a multiple of K (by
+its last digit), for blocks too large to run whole in the time at hand; the summary says so.
 
 The root ``pyproject.toml``'s ``[tool.mutmut]`` runs every block in one ``mutmut run`` instead (slower:
 every mutant then meets all the blocks' tests).
@@ -81,13 +84,16 @@ def results(d: Path) -> dict[str, str]:
     return out
 
 
-def run_block(block: str, out: Path, children: int) -> dict:
+SAMPLES = {1: [], 2: ["*__mutmut_*[02468]"], 5: ["*__mutmut_*[05]"], 10: ["*__mutmut_*0"]}
+
+
+def run_block(block: str, out: Path, children: int, every: int = 1) -> dict:
     d = prepare(block, out)
     t = time.time()
     with open(d / "run.log", "w") as log:
-        subprocess.run(["mutmut", "run", "--max-children", str(children)], cwd=d, stdout=log,
-                       stderr=subprocess.STDOUT)
-    res = results(d)
+        subprocess.run(["mutmut", "run", "--max-children", str(children), *SAMPLES[every]], cwd=d,
+                       stdout=log, stderr=subprocess.STDOUT)
+    res = {n: s for n, s in results(d).items() if s != "not checked"}
     counts = Counter(res.values())
     survivors = [n for n, s in res.items() if s not in ("killed", "timeout")]
     with open(d / "survivors.txt", "w") as f:
@@ -99,7 +105,7 @@ def run_block(block: str, out: Path, children: int) -> dict:
             "timeout": counts["timeout"], "survived": counts["survived"], "no_tests": counts["no tests"],
             "other": {k: v for k, v in counts.items()
                       if k not in ("killed", "timeout", "survived", "no tests")},
-            "wall_s": round(time.time() - t, 1)}
+            "sample": f"1 in {every}" if every > 1 else "all", "wall_s": round(time.time() - t, 1)}
 
 
 def main(argv=None) -> int:
@@ -107,6 +113,8 @@ def main(argv=None) -> int:
     p.add_argument("blocks", nargs="*", metavar="BLOCK", help=f"default: {' '.join(BLOCKS)}")
     p.add_argument("--out", type=Path, default=ROOT / "mutation")
     p.add_argument("--children", type=int, default=2)
+    p.add_argument("--every", type=int, default=1, choices=sorted(SAMPLES),
+                   help="run only the mutants whose number is a multiple of K")
     a = p.parse_args(argv)
     unknown = [b for b in a.blocks if b not in BLOCKS]
     if unknown:
@@ -118,14 +126,14 @@ def main(argv=None) -> int:
     summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
     for b in a.blocks or list(BLOCKS):
         print(f"{b}: mutating {' '.join(BLOCKS[b][0])} ...", flush=True)
-        summary[b] = run_block(b, a.out, a.children)
+        summary[b] = run_block(b, a.out, a.children, a.every)
         summary_path.write_text(json.dumps(summary, indent=1) + "\n")
-    print(f"{'block':<8} {'mutants':>7} {'killed':>7} {'timeout':>7} {'survived':>8} {'no tests':>8}  score")
+    print(f"{'block':<8} {'mutants':>7} {'killed':>7} {'timeout':>7} {'survived':>8} {'no tests':>8}  score   sample")
     for r in summary.values():
         det = r["killed"] + r["timeout"]
         tested = det + r["survived"]
         print(f"{r['block']:<8} {r['mutants']:>7} {r['killed']:>7} {r['timeout']:>7} {r['survived']:>8} "
-              f"{r['no_tests']:>8}  {100 * det / max(1, tested):.1f} %")
+              f"{r['no_tests']:>8}  {100 * det / max(1, tested):5.1f} %  {r.get('sample', 'all')}")
     print(f"survivors: {a.out}/BLOCK/survivors.txt; summary: {summary_path}")
     return 0
 
