@@ -99,6 +99,21 @@ def test_filter_fine_widths(row, frac, rnd):
         assert "fine" not in dut.o.payload.shape().members and np.array_equal(f, g)
 
 
+@pytest.mark.parametrize("kernel", [(0, 0, 6, 1, 6, 0, 0), (1, 1, 3, 1, 3, 1, 1)])
+def test_filter_clamps_the_overshoot(kernel):
+    """With the widest fractions (12-bit row fraction 8, fine 12) the multiply-and-shift ÷N of these
+    kernels overshoots 255 grey levels on a white window (by 4 and 10 fine LSBs, 1 row LSB): the clamp
+    is live and the RTL clamps exactly where golden does."""
+    cfg = DEFAULT.replace(row_frac_bits=8, dog_frac_bits=4, dog_round_bits=8)
+    img = make_image(1, 11, FW, FH)
+    img[:FH // 2] = 255
+    dut, outs, _ = run_filter(kernel, [img], cfg=cfg)
+    g, f = gaussian_fine(img, kernel, cfg)
+    assert f.max() == 255 << 12                      # clamped, not 255 << 12 plus the overshoot
+    assert np.array_equal(payloads_to_image(outs[0], FW, FH, "fine"), f)
+    assert np.array_equal(payloads_to_image(outs[0], FW, FH), g)
+
+
 def test_filter_stream_layouts():
     """The filter's ports carry the paper's 8-bit Gaussian pixel and one-bit frame markers (what the
     subtractors, the decimator and OriMag connect to); ``fine`` and ``side`` appear only when asked for."""

@@ -247,7 +247,8 @@ class GaussianFilter(wiring.Component):
             quot = rounded[sh:]
             top = 255 << f
             res = Signal(unsigned(8 + f), name=f"{prefix}_res{f}")
-            # Saturate on purpose: mult is round(2**shift / N), which may overshoot 255 by one.
+            # Saturate on purpose: mult is round(2**shift / N), which overshoots 255 grey levels by a few
+            # LSBs when the fractions are wide (test_filter_clamps_the_overshoot).
             m.d.comb += res.eq(Mux(quot > top, top, quot[:8 + f]))
             out.append(res)
         return out
