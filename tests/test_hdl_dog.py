@@ -80,7 +80,7 @@ def test_filter_matches_golden(octave, scale):
         assert np.array_equal(g, gaussian(img, k, DEFAULT))
 
 
-@pytest.mark.parametrize("row,frac,rnd", [(0, 0, 0), (0, 2, 0), (0, 1, 1), (2, 3, 0), (8, 4, 8), (3, 0, 0)])
+@pytest.mark.parametrize("row,frac,rnd", [(0, 0, 0), (0, 2, 0), (0, 1, 1), (2, 3, 0), (8, 4, 8), (3, 0, 0), (4, 2, 0)])
 def test_filter_fine_widths(row, frac, rnd):
     """Other row and fine widths (fine 0 = no ``fine`` member: the DoG uses the 8-bit pixel), clamp
     included; rows narrower, as wide and wider than the fine output."""
