@@ -80,8 +80,13 @@ class DescriptorParams:
     #: ``ori_peaks`` times the highest gives one more descriptor of the same feature at that peak
     #: (Lowe: 0.8; README "Accuracy"). 0 = one orientation per feature (the paper).
     ori_peaks: float = 0.8
+    #: "float" (this module, float64: the reference) or "int" (:mod:`golden.descriptor_int`, the
+    #: fixed-point specification of a hardware descriptor engine); :func:`descriptors` dispatches on it.
+    arithmetic: str = "float"
 
     def __post_init__(self):
+        if self.arithmetic not in ("float", "int"):
+            raise ValueError(f"arithmetic must be 'float' or 'int', got {self.arithmetic!r}")
         if self.mag_interp not in ("bilinear", "nearest"):
             raise ValueError(f"mag_interp must be 'bilinear' or 'nearest', got {self.mag_interp!r}")
         if self.region % self.subregions:
@@ -282,7 +287,12 @@ def describe(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFAULT_
 def descriptors(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFAULT_PARAMS):
     """``(index, angles_rad, desc)``: every descriptor of ``feats``, the software stage's output. One per
     feature (``index = 0..n-1``, in feature order), then, with ``params.ori_peaks``, one per further
-    orientation peak (:func:`orientations`); ``index`` names each descriptor's feature."""
+    orientation peak (:func:`orientations`); ``index`` names each descriptor's feature. With
+    ``params.arithmetic == "int"`` the integer descriptor :func:`golden.descriptor_int.descriptors`
+    computes them (same return types: the angles as float radians)."""
+    if params.arithmetic == "int":
+        from .descriptor_int import descriptors as int_descriptors
+        return int_descriptors(orimag, feats, cfg, params)
     idx, theta = orientations(orimag, feats, cfg, params)
     _, desc = describe(orimag, np.asarray(feats)[idx], cfg, params, angles=theta)
     return idx, theta, desc

@@ -1,0 +1,613 @@
+"""Integer golden descriptor: the bit-exact specification of the software stage in fixed point.
+
+:mod:`golden.descriptor` (float64) stays the reference; this module computes the same algorithm
+(dominant orientation, extra orientations, 128-byte descriptor) with integer numpy arithmetic only,
+exactly as a hardware descriptor engine would: every value below is an integer, every product is
+exact, and rounding happens only where a format says so. Floats appear only (a) when the constant
+tables (ROMs) are built, once, and rounded to integers, and (b) at the API boundary, where the
+16-bit angle is converted to radians for the float API's return type. Switched in by
+``DescriptorParams(arithmetic="int")`` (``siftrtl evaluate --param arithmetic=int``); see
+:func:`descriptors`.
+
+Inputs are the hardware's: OriMag's 10-bit magnitude (``mag_bits``, max 594) and 36-bin orientation
+code per octave pixel, and Kp's feature record (``x, y`` integer octave pixels, ``off_x, off_y,
+off_s`` in Q.``kp_frac_bits`` = Q.8).
+
+Formats (``Q.f`` = f fraction bits; "round" = add half an LSB, then arithmetic shift right, i.e.
+round half up; "floor" = plain arithmetic shift):
+
+* **Region step** ``s`` (octave pixels per grid unit): ROM ``STEP[d]``, unsigned Q.14, indexed by
+  the Q.8 scale distance ``d = (scale << 8) + off_s - (orimag_scale << 8)`` (clipped to the range a
+  legal feature can have: 1281 entries at the default), value ``round(2**14 * spacing * 2**(d /
+  (256 intervals)))``. 15 bits (max 1.59 * 2**14). Q.14: a step error of 2**-15 moves the outermost
+  sample (10.6 grid units from the centre) by 0.0003 px; a direct ROM avoids an exp2 unit.
+* **Angle** ``theta``: 16-bit binary angle (BAM, a full turn = 2**16, wraps for free). The dominant
+  orientation is first ``k * 256 + off`` in Q.8 OriMag bins (``k`` the peak bin, ``off`` the
+  parabolic offset), converted by the constant multiply ``(t * 58254 + 2**12) >> 13`` (58254 =
+  round(2**13 * 2**16 / (36 * 256)); error < 0.3 LSB over the turn). A power-of-two turn makes the
+  descriptor's relative orientation a subtraction and its 8 bins the top 3 bits.
+* **OriMag code angles**: ROM ``CODE_ANGLE[b] = round(b * 2**16 / 36)`` (36 x 16 bits; the codes are
+  10-degree bins, not a power of two of the turn).
+* **sin / cos**: ROM of ``2**TRIG_INDEX_BITS`` = 1024 entries per turn (a 256-entry quarter wave in
+  hardware), signed Q.14, indexed by ``theta`` rounded to 10 bits (0.35 degrees; the position error
+  at the outermost sample is 0.03 px). Grid vectors ``A = round(s cos / 2**14)``, ``B = round(s sin /
+  2**14)``: signed Q.14.
+* **Sample positions**: Q.15 octave pixels, signed 32 bits. The grid coordinates are half-integers
+  ``u, v in {-7.5 .. 7.5}``, so the hardware works on ``U = 2u, V = 2v`` (odd integers -15..15):
+  ``x = (cx << 7) + A U - B V``, ``y = (cy << 7) + B U + A V`` with ``cx, cy`` the Q.8 feature
+  position. Exact (no rounding). Axis-aligned for the orientation histogram: ``x = (cx << 7) + s U``.
+* **Bilinear weights**: positions rounded to Q.``BIL_FRAC`` = Q.6 (1/64 px); integer part = the
+  top-left pixel, fraction ``fx, fy`` in 0..63, weights ``64 - fx`` and ``fx``. Q.6 puts the
+  interpolation error (1/128 px) well below the 1/256 px of Kp's offsets' half-LSB... not needed,
+  and below what the bytes resolve (measured: Q.4 to Q.8 give the same dev-set rates within noise).
+  The nearest pixel (the orientation code) is the integer part plus ``fx >= 32`` (the same rounded
+  coordinate).
+* **Bilinear magnitude**: ``((m00 (64-fx) + m01 fx) (64-fy) + (m10 (64-fx) + m11 fx) fy)``: exact,
+  Q.12, 22 bits (594 * 2**12 < 2**22). ``mag_interp="nearest"``: ``m << 12``.
+* **Gaussian weights**: per-sample ROMs (256 entries each) of ``round(2**8 exp(-(u^2+v^2) / (2
+  sigma^2)))``, unsigned Q.8 (at most 255): ``ori_sigma`` = 4 for the orientation histogram,
+  ``desc_sigma`` = 8 for the descriptor. 8 bits: the weights only shape the histograms.
+* **Weighted magnitude** ``w = round(m G / 2**(12 + 8 - 4))``: Q.4 magnitude units, 14 bits (594 *
+  16 = 9504). The product before the shift is 30 bits.
+* **Orientation histogram**: 36 bins, sum of ``w`` (22 bits). Smoothing: the two [1, 1, 1] / 3
+  passes are one circular [1, 2, 3, 2, 1] convolution *without* the division by 9 (26 bits): the
+  peak, the parabola and the 0.8 test are all scale-free, so the division is dropped, not rounded.
+* **Peak**: the first highest bin ``k`` (``argmax``). Parabolic offset ``off = (r - l) / (2 D)``,
+  ``D = 2 h[k] - l - r >= 0``, in Q.8 bins (-128..128): ``|off| = floor((256 |r - l| + D) / (2 D))``
+  (round half up) by an 8-bit restoring divider (:func:`udiv`); 0 when ``D = 0`` (flat top, as the
+  float). Q.8 = 1/256 bin = 0.04 degrees.
+* **Extra peaks**: strict local maxima with ``hs * 5 >= 4 * max`` (``ori_peaks`` = 0.8 as the exact
+  fraction 4/5; :func:`_fraction` for other values): constant multiplies, no divider.
+* **Relative orientation** of a sample: ``rel = (CODE_ANGLE[b] - theta) mod 2**16``, rounded to
+  Q.``ORI_FRAC`` = Q.5 of a descriptor bin (45 degrees / 32 = 1.4 degrees, finer than the 10-degree
+  codes need): bin ``o0 = rel' >> 5 mod 8``, weights ``32 - fo`` and ``fo``.
+* **Spatial weights**: exact. The 16 grid columns fall in 5 blocks of 4 (columns 4k-2 .. 4k+1)
+  between sub-region centres; column ``t`` of block ``k`` gives ``(2t + 1) / 8`` to sub-region ``k``
+  and ``1 - (2t + 1) / 8`` to ``k - 1`` (in eighths: 1, 3, 5, 7 and 7, 5, 3, 1): the float's
+  trilinear weights are multiples of 1/8 at this grid, so Q.3 per axis loses nothing. Samples whose
+  corner falls outside the 4 x 4 grid are dropped, as in the float.
+* **Descriptor histogram**: per bin the exact sum of ``w (32 - fo | fo) wx wy`` (Q.4 + 5 + 3 + 3,
+  at most 2**14 * 2**11 * 256 = 2**33: a 34-bit accumulator). The x weights and the orientation
+  split are accumulated per grid row (4 adds per sample), the y weights combine whole rows
+  (block sums ``S0 = sum r`` and ``S1 = sum (2t+1) r``: cell ``j`` = ``S1[j] + 8 S0[j+1] - S1[j+1]``).
+* **Block floating point**: each descriptor's 128 values are shifted right (floor) by ``e =
+  max(0, bitlen(max) - HIST_BITS)`` so that the largest has at most ``HIST_BITS`` = 20 bits (a
+  leading-one detector and a barrel shifter): every later width is then fixed whatever the contrast.
+  20 bits: the smallest RootSIFT byte (1) needs ``v / sum v`` to about 1e-6.
+* **Norm and clamp**: ``S = sum h^2`` (47 bits), ``n = isqrt(S)`` (24 bits, exact floor square root
+  by the 24-step digit-by-digit method, :func:`isqrt`), threshold ``T = round(n * 13107 / 2**16)``
+  (``clamp`` = 0.2 as Q.16), ``c = min(h, T)``. Lowe's first normalisation is folded in: clamping
+  ``h / |h|`` at 0.2 is clamping ``h`` at ``0.2 |h|``, with no per-element divide.
+* **RootSIFT** (``root``, the default): the second L2 normalisation cancels in the L1 one, so the
+  byte is ``round(512 sqrt(c / L1))``, ``L1 = sum c`` (27 bits). One reciprocal per descriptor,
+  ``R = floor(2**45 / L1)`` (a 45-bit restoring division, :func:`udiv`), then per element ``q = (c R)
+  >> 27`` = ``512**2 c / L1`` floored (``c R <= 2**45`` since ``c <= L1``), and the byte ``min(255,
+  round(sqrt(q)))`` = the number of ``k in 1..255`` with ``q > k (k - 1)`` (a 255-entry threshold
+  ROM, 8 comparisons by binary search; :func:`round_sqrt_byte`, equal to ``(isqrt(4 q) + 1) >> 1``).
+  ``quant`` must be a power of two (512 = 2**9).
+* **Plain descriptor** (``root=False``): ``N = isqrt(sum c^2)``, ``R = floor(2**45 / N)``, byte
+  ``min(255, ((c R >> (45 - 10)) + 1) >> 1)`` = ``round(512 c / N)``.
+
+Vectorised over features: per octave and chunk of descriptors, numpy arrays of shape (n, 256);
+the only Python loops run over octaves, chunks and the bits of the dividers / square roots.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from fractions import Fraction
+
+import numpy as np
+
+from .config import SiftConfig
+from .descriptor import DEFAULT_PARAMS, DescriptorParams
+
+__all__ = ["STEP_FRAC", "ANGLE_BITS", "TRIG_FRAC", "TRIG_INDEX_BITS", "POS_FRAC", "BIL_FRAC", "GAUSS_FRAC",
+           "W_FRAC", "OFF_FRAC", "ORI_FRAC", "HIST_BITS", "RECIP_BITS", "CLAMP_FRAC",
+           "isqrt", "udiv", "udiv_restoring", "bit_length", "round_sqrt_byte", "bilinear", "angle_to_rad", "tables",
+           "dominant_orientation", "orientations", "describe", "descriptors"]
+
+STEP_FRAC = 14        #: region step s, unsigned Q.14 octave pixels per grid unit
+ANGLE_BITS = 16       #: angles: binary angle, 2**16 per turn
+TRIG_FRAC = 14        #: sin / cos ROM, signed Q.14
+TRIG_INDEX_BITS = 12  #: sin / cos ROM entries per turn: 2**10
+POS_FRAC = 15         #: sample positions, Q.15 octave pixels (half-integer grid doubled)
+BIL_FRAC = 6          #: bilinear weights Q.6
+GAUSS_FRAC = 8        #: Gaussian weight ROMs, unsigned Q.8
+W_FRAC = 4            #: weighted magnitude, Q.4
+OFF_FRAC = 8          #: parabolic peak offset, Q.8 OriMag bins
+ORI_FRAC = 8          #: descriptor orientation interpolation weight, Q.5 of a 45-degree bin
+HIST_BITS = 20        #: mantissa of the block-floating descriptor histogram
+RECIP_BITS = 45       #: reciprocal floor(2**45 / L1)
+CLAMP_FRAC = 16       #: clamp threshold factor, Q.16
+_CHUNK = 192          #: descriptors per vectorised batch (keeps the (n, 256) arrays in cache)
+
+
+# ---------------------------------------------------------------- arithmetic primitives
+def bit_length(x) -> np.ndarray:
+    """``int.bit_length`` of each element of a non-negative int64 array (a leading-one detector)."""
+    x = np.asarray(x, dtype=np.int64)
+    n = np.zeros(x.shape, dtype=np.int64)
+    for sh in (32, 16, 8, 4, 2, 1):
+        big = (x >> sh) > 0
+        n += np.where(big, sh, 0)
+        x = np.where(big, x >> sh, x)
+    return n + (x > 0)
+
+
+def isqrt(x, bits: int = 62) -> np.ndarray:
+    """Exact ``floor(sqrt(x))`` of each element of a non-negative int64 array below ``2**bits`` (even
+    ``bits``): the digit-by-digit (restoring) square root, one result bit per step, ``bits / 2`` steps of
+    shift, compare, subtract, as a hardware square-root unit computes it."""
+    x = np.array(x, dtype=np.int64, copy=True)
+    if np.any(x < 0):
+        raise ValueError("isqrt of a negative number")
+    bits += bits & 1
+    if bits > 62 or np.any(x >> bits):
+        raise ValueError(f"isqrt input exceeds {bits} bits")
+    res = np.zeros(x.shape, dtype=np.int64)
+    bit = np.int64(1) << np.int64(bits - 2)
+    while bit > 0:
+        t = res + bit
+        ge = x >= t
+        x = np.where(ge, x - t, x)
+        res = np.where(ge, (res >> 1) + bit, res >> 1)
+        bit >>= 2
+    return res
+
+
+def udiv_restoring(n, d, qbits: int) -> np.ndarray:
+    """The hardware divider: ``floor(n / d)`` of non-negative int64 arrays by a restoring divider of
+    ``qbits`` quotient bits. The remainder starts as ``n >> qbits`` (< d), then each step shifts in the
+    next bit of ``n``, compares with ``d`` and subtracts (one quotient bit per step; the remainder
+    stays below ``2 d``). Requires ``d > 0`` and ``n < d * 2**qbits``."""
+    n, d = _udiv_check(n, d, qbits)
+    rem = n >> qbits
+    q = np.zeros(n.shape, dtype=np.int64)
+    for i in range(qbits - 1, -1, -1):
+        rem = (rem << 1) | ((n >> i) & 1)
+        ge = rem >= d
+        rem = np.where(ge, rem - d, rem)
+        q |= ge.astype(np.int64) << i
+    return q
+
+
+def udiv(n, d, qbits: int) -> np.ndarray:
+    """``floor(n / d)`` as the ``qbits``-bit restoring divider :func:`udiv_restoring` computes it (same
+    preconditions, checked); evaluated with numpy's exact integer floor division, which the tests
+    check equal to the bit-serial divider."""
+    n, d = _udiv_check(n, d, qbits)
+    return n // d
+
+
+def _udiv_check(n, d, qbits):
+    n = np.asarray(n, dtype=np.int64)
+    d = np.broadcast_to(np.asarray(d, dtype=np.int64), n.shape)
+    if np.any(d <= 0) or np.any(n < 0) or np.any(d >= (1 << 61)):
+        raise ValueError("udiv needs n >= 0 and 0 < d < 2**61")
+    if qbits > 62 or np.any((n >> qbits) >= d):
+        raise ValueError(f"udiv quotient exceeds {qbits} bits")
+    return n, d
+
+
+@functools.lru_cache(maxsize=None)
+def _byte_thresholds(top: int = 255) -> np.ndarray:
+    k = np.arange(1, top + 1, dtype=np.int64)
+    return k * (k - 1)
+
+
+def round_sqrt_byte(q) -> np.ndarray:
+    """``min(255, round(sqrt(q)))`` (round half up) of non-negative int64 ``q``, as uint8: the number of
+    ``k in 1..255`` with ``q > k (k - 1)`` (``round(sqrt(q)) >= k`` iff ``q >= (k - 1/2)**2`` iff ``q >
+    k^2 - k`` for integer q), a binary search over a 255-entry threshold ROM."""
+    q = np.asarray(q, dtype=np.int64)
+    th = _byte_thresholds()
+    return _byte_table()[np.minimum(q, th[-1] + 1)]
+
+
+@functools.lru_cache(maxsize=None)
+def _byte_table() -> np.ndarray:
+    """:func:`round_sqrt_byte` of every q in 0..255*254+1 (the model's fast form of the same function:
+    the hardware's threshold search or ``(isqrt(4 q) + 1) >> 1``; the tests check all three agree)."""
+    th = _byte_thresholds()
+    return np.searchsorted(th, np.arange(th[-1] + 2, dtype=np.int64), side="left").astype(np.uint8)
+
+
+def _round_shift(x, sh: int):
+    """``round(x / 2**sh)``, half up (add half an LSB, arithmetic shift)."""
+    return (x + (1 << (sh - 1))) >> sh if sh > 0 else x
+
+
+def _fraction(x: float, max_den: int = 256) -> tuple[int, int]:
+    f = Fraction(x).limit_denominator(max_den)
+    return f.numerator, f.denominator
+
+
+def angle_to_rad(theta) -> np.ndarray:
+    """Radians in [0, 2 pi) of 16-bit binary angles (the API boundary only)."""
+    return np.asarray(theta, dtype=np.int64) * (2.0 * math.pi / (1 << ANGLE_BITS))
+
+
+# ---------------------------------------------------------------- constant tables (ROMs)
+class _Tables:
+    pass
+
+
+@functools.lru_cache(maxsize=64)
+def _tables(region, subregions, desc_bins, ori_sigma, desc_sigma, spacing, scale_region, ori_bins,
+            intervals, orimag_scale, kp_frac_bits, scales, mag_max):
+    t = _Tables()
+    one = 1 << kp_frac_bits
+    # Region step ROM over every Q.kp_frac_bits scale distance a feature can have (scale 1..dog_count-2,
+    # |off_s| < 1).
+    dog_count = scales - 1
+    lo = (1 - orimag_scale) * one - one
+    hi = (max(1, dog_count - 2) - orimag_scale) * one + one
+    d = np.arange(lo, hi + 1)
+    if scale_region:
+        step = spacing * 2.0 ** (d / (one * intervals))
+    else:
+        step = np.full(d.shape, float(spacing))
+    t.step_lo = int(lo)
+    t.step = np.round(step * (1 << STEP_FRAC)).astype(np.int64)
+    # Largest reach of a sample from the centre (pixels), for the padding of the images.
+    t.pad = 3 + int(math.ceil(float(t.step.max()) / (1 << STEP_FRAC) * (region - 1) / 2.0 * math.sqrt(2.0)))
+    # Grid: U = 2u, V = 2v (odd integers for an even region), row-major, v outer.
+    g2 = 2 * np.arange(region, dtype=np.int64) - (region - 1)
+    t.g2 = g2
+    gu = g2 / 2.0
+    vv, uu = np.meshgrid(gu, gu, indexing="ij")
+    r2 = (uu * uu + vv * vv).ravel()
+    gmax = (1 << GAUSS_FRAC) - 1
+    t.g_ori = np.minimum(np.round(np.exp(-r2 / (2.0 * ori_sigma ** 2)) * (1 << GAUSS_FRAC)), gmax).astype(np.int32)
+    t.g_desc = np.minimum(np.round(np.exp(-r2 / (2.0 * desc_sigma ** 2)) * (1 << GAUSS_FRAC)), gmax).astype(np.int32)
+    # sin / cos ROM.
+    a = np.arange(1 << TRIG_INDEX_BITS) * (2.0 * math.pi / (1 << TRIG_INDEX_BITS))
+    t.cos = np.round(np.cos(a) * (1 << TRIG_FRAC)).astype(np.int64)
+    t.sin = np.round(np.sin(a) * (1 << TRIG_FRAC)).astype(np.int64)
+    # OriMag code angles.
+    t.code_angle = np.round(np.arange(ori_bins) * ((1 << ANGLE_BITS) / ori_bins)).astype(np.int32)
+    # Q.8-bins -> binary angle constant multiply.
+    t.bins_to_bam_shift = 13
+    t.bins_to_bam = int(round((1 << t.bins_to_bam_shift) * (1 << ANGLE_BITS) / (ori_bins * (1 << OFF_FRAC))))
+    # Spatial weights along one axis, in units of 1/(2 cell): each grid column gives 2t+1 to the
+    # sub-region of its block k and 2 cell - (2t+1) to k - 1. Only the default power-of-two layout.
+    cell = region // subregions
+    t.cell = cell
+    col = np.arange(region)
+    blk, tt = (col + cell // 2) // cell, (col + cell // 2) % cell
+    t.xw = (2 * tt + 1).astype(np.int32)                   # weight to sub-region blk (if < subregions)
+    t.blk = blk
+    t.ns, t.nb = subregions, desc_bins
+    # Largest value one 32-bit lane of a sub-region's packed accumulator can reach (every magnitude at
+    # the 10-bit maximum, all of a sample's orientation weight in that lane): must stay below 2**32.
+    wmax = ((mag_max << (2 * BIL_FRAC)) * t.g_desc.astype(np.int64) + (1 << (2 * BIL_FRAC + GAUSS_FRAC - W_FRAC - 1))) \
+        >> (2 * BIL_FRAC + GAUSS_FRAC - W_FRAC)
+    w1 = np.zeros((subregions, region), dtype=np.int64)
+    for r in range(region):
+        if blk[r] < subregions:
+            w1[blk[r], r] = t.xw[r]
+        if blk[r] >= 1:
+            w1[blk[r] - 1, r] = 2 * cell - t.xw[r]
+    t.wy = w1
+    t.lane_bound = int(np.einsum("ir,jc,rc->ij", w1, w1, wmax.reshape(region, region)).max()) << ORI_FRAC
+    if t.lane_bound >= 1 << 32:
+        raise ValueError(f"descriptor accumulator lane bound {t.lane_bound} exceeds 32 bits")
+    return t
+
+
+def tables(cfg: SiftConfig, params: DescriptorParams = DEFAULT_PARAMS):
+    """The constant tables (ROMs) of a configuration: ``step`` (Q.14, indexed by the Q.8 scale distance
+    minus ``step_lo``), ``cos`` / ``sin`` (Q.14), ``code_angle`` (16-bit angles of the OriMag codes),
+    ``g_ori`` / ``g_desc`` (Q.8 Gaussian weights per grid sample), ``bins_to_bam``."""
+    p = params
+    _check(p)
+    return _tables(p.region, p.subregions, p.desc_bins, float(p.ori_sigma), float(p.desc_sigma), float(p.spacing),
+                   bool(p.scale_region), cfg.ori_bins, cfg.intervals, cfg.orimag_scale, cfg.kp_frac_bits, cfg.scales,
+                   (1 << cfg.mag_bits) - 1)
+
+
+def _check(p: DescriptorParams):
+    cell = p.region // p.subregions
+    if cell & (cell - 1) or p.desc_bins & (p.desc_bins - 1) or p.desc_bins > (1 << 8):
+        raise ValueError("the integer descriptor needs power-of-two sub-region sizes and orientation bins")
+    q = int(p.quant)
+    if q != p.quant or q <= 0 or q & (q - 1):
+        raise ValueError(f"the integer descriptor needs a power-of-two quant, got {p.quant}")
+
+
+# ---------------------------------------------------------------- sampling
+def _centres(feats, cfg):
+    """Feature centres in Q.POS_FRAC octave pixels and the Q.kp_frac_bits scale distance to OriMag's image."""
+    one = 1 << cfg.kp_frac_bits
+    cx = (feats["x"].astype(np.int64) << cfg.kp_frac_bits) + feats["off_x"].astype(np.int64)
+    cy = (feats["y"].astype(np.int64) << cfg.kp_frac_bits) + feats["off_y"].astype(np.int64)
+    d = (feats["scale"].astype(np.int64) - cfg.orimag_scale) * one + feats["off_s"].astype(np.int64)
+    sh = POS_FRAC - cfg.kp_frac_bits
+    return cx << sh, cy << sh, d
+
+
+def _step(d, t):
+    return t.step[np.clip(d - t.step_lo, 0, len(t.step) - 1)]
+
+
+class _Image:
+    """One octave's OriMag images, padded by ``pad`` (magnitude with zeros, orientation with its edge),
+    flattened. For the bilinear sample at top-left pixel ``p`` the model packs the 2 x 2 magnitudes in
+    two words, ``top[p] = m[p] + m[p+1] << 32`` and ``dif[p] = (m[p+W] + m[p+W+1] << 32) - top[p]``, so
+    that two gathers and a few int64 operations give the two column lerps at once (see :func:`bilinear`,
+    the plain formula, which the tests check it against): a model speed-up, the same integers."""
+
+    def __init__(self, mag, ori, pad):
+        m = np.pad(np.asarray(mag, dtype=np.int64), pad)
+        self.stride = m.shape[1]
+        self.mag = m.ravel()
+        self.ori = np.pad(np.asarray(ori, dtype=np.int64), pad, mode="edge").ravel()
+        top = m.copy()
+        top[:, :-1] += m[:, 1:] << 32
+        bot = np.zeros_like(m)
+        bot[:-1] = top[1:]
+        self.top = top.ravel()
+        self.dif = (bot - top).ravel()
+
+
+def _images(orimag, t):
+    cache = {}
+
+    def get(o):
+        if o not in cache:
+            mag, ori = orimag[o]
+            cache[o] = _Image(mag, ori, t.pad)
+        return cache[o]
+    return get
+
+
+#: Q.POS_FRAC -> Q.BIL_FRAC rounding offset (folded into the centre) and the extra offset that turns it
+#: into the nearest-pixel rounding of the full-precision position.
+_HALF_BIL = 1 << (POS_FRAC - BIL_FRAC - 1)
+_NEAR = (1 << (POS_FRAC - 1)) - _HALF_BIL
+_M32 = (1 << 32) - 1
+_K = 1 << BIL_FRAC
+
+
+def bilinear(m00, m01, m10, m11, fx, fy):
+    """The bilinear magnitude of the specification, Q.(2 BIL_FRAC): ``(m00 (K - fx) + m01 fx) (K - fy)
+    + (m10 (K - fx) + m11 fx) fy``, ``K = 2**BIL_FRAC`` (exact: no rounding)."""
+    return (m00 * (_K - fx) + m01 * fx) * (_K - fy) + (m10 * (_K - fx) + m11 * fx) * fy
+
+
+def _lerp(img: _Image, i00, fx, fy):
+    """Bilinear magnitude (:func:`bilinear`, Q.2 BIL_FRAC) from the packed words at top-left index ``i00``
+    (fx, fy: Q.BIL_FRAC fractions; broadcastable)."""
+    # Two 32-bit lanes: left column m00 K + (m10 - m00) fy, right column likewise (< 594 K < 2**16).
+    v = (np.take(img.top, i00) << BIL_FRAC) + np.take(img.dif, i00) * fy
+    return (v & _M32) * (_K - fx) + (v >> 32) * fx
+
+
+def _sample(img: _Image, px, py, p):
+    """Magnitude (Q.2 BIL_FRAC, exact bilinear) and orientation code (nearest pixel) at the Q.POS_FRAC
+    positions ``px, py`` (int32, any broadcastable shapes), which already include the image padding and
+    the Q.BIL_FRAC rounding half ``_HALF_BIL``."""
+    st = img.stride
+    near = ((py + _NEAR) >> POS_FRAC) * st + ((px + _NEAR) >> POS_FRAC)
+    b = np.take(img.ori, near)
+    if p.mag_interp == "nearest":
+        return np.take(img.mag, near) << (2 * BIL_FRAC), b
+    sh = POS_FRAC - BIL_FRAC
+    xr, yr = px >> sh, py >> sh                       # Q.BIL_FRAC, rounded (half folded in)
+    i00 = (yr >> BIL_FRAC) * st + (xr >> BIL_FRAC)
+    return _lerp(img, i00, (xr & (_K - 1)).astype(np.int64), (yr & (_K - 1)).astype(np.int64)), b
+
+
+def _per_octave(feats, fn):
+    for o in np.unique(feats["octave"]):
+        idx = np.flatnonzero(feats["octave"] == o)
+        for k in range(0, len(idx), _CHUNK):
+            fn(int(o), idx[k:k + _CHUNK])
+
+
+# ---------------------------------------------------------------- orientation
+def _smooth(hist, passes):
+    """``passes`` circular [1, 1, 1] passes without the division (x 3**passes)."""
+    hs = hist
+    for _ in range(passes):
+        hs = np.roll(hs, 1, axis=1) + hs + np.roll(hs, -1, axis=1)
+    return hs
+
+
+def _peak_theta(hs, rows, k, t):
+    """16-bit angle of the parabola through bins k-1, k, k+1 of rows ``rows`` of ``hs``."""
+    nb = hs.shape[1]
+    left, mid, right = hs[rows, (k - 1) % nb], hs[rows, k], hs[rows, (k + 1) % nb]
+    D = 2 * mid - left - right
+    N = right - left
+    ok = D > 0
+    Dd = np.where(ok, D, 1)
+    mag = udiv(np.where(ok, (np.abs(N) << OFF_FRAC) + Dd, 0), 2 * Dd, OFF_FRAC)
+    off = np.where(N < 0, -mag, mag)
+    tq = (k.astype(np.int64) << OFF_FRAC) + off
+    sh = t.bins_to_bam_shift
+    return ((tq * t.bins_to_bam + (1 << (sh - 1))) >> sh) & ((1 << ANGLE_BITS) - 1)
+
+
+def _histograms(orimag, feats, cfg, p, t, images):
+    n, nb = len(feats), cfg.ori_bins
+    hist = np.zeros((n, nb), dtype=np.int64)
+    cx, cy, d = _centres(feats, cfg)
+    s = _step(d, t)
+    off = (t.pad << POS_FRAC) + _HALF_BIL
+    cx, cy = (cx + off).astype(np.int32), (cy + off).astype(np.int32)
+    sh = 2 * BIL_FRAC + GAUSS_FRAC - W_FRAC
+    g = t.g_ori.astype(np.int64).reshape(p.region, p.region)
+    g2 = t.g2.astype(np.int32)
+    s = s.astype(np.int32)
+
+    def fill(o, idx):
+        img = images(o)
+        k = len(idx)
+        sU = s[idx, None] * g2[None, :]                              # axis-aligned grid: separable
+        m, b = _sample(img, (cx[idx, None] + sU)[:, None, :], (cy[idx, None] + sU)[:, :, None], p)
+        w = (m * g + (1 << (sh - 1))) >> sh
+        flat = b + (np.arange(k, dtype=np.intp) * nb)[:, None, None]
+        h = np.zeros(k * nb, dtype=np.int64)                          # 22 bits: 256 samples of 14 bits
+        np.add.at(h, flat.ravel(), w.ravel())
+        hist[idx] = h.reshape(k, nb)
+
+    _per_octave(feats, fill)
+    return hist
+
+
+def dominant_orientation(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFAULT_PARAMS, _images_=None):
+    """``(theta, hist)``: the dominant orientation of each feature as a 16-bit binary angle (int64,
+    0..65535) and the raw integer 36-bin histograms (int64, Q.4 magnitude units)."""
+    p = params
+    feats = np.asarray(feats)
+    n = len(feats)
+    if n == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros((0, cfg.ori_bins), dtype=np.int64)
+    t = tables(cfg, p)
+    hist = _histograms(orimag, feats, cfg, p, t, _images_ or _images(orimag, t))
+    hs = _smooth(hist, p.ori_smooth)
+    k = np.argmax(hs, axis=1)
+    return _peak_theta(hs, np.arange(n), k, t), hist
+
+
+def orientations(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFAULT_PARAMS, _images_=None):
+    """``(index, theta)`` (16-bit angles): the dominant peak of each feature, then every other strict
+    local peak of the smoothed histogram with ``hs >= ori_peaks * max`` (as the exact fraction
+    ``num / den`` of :func:`_fraction`: ``hs * den >= num * max``), as :func:`golden.descriptor.orientations`."""
+    theta, hist = dominant_orientation(orimag, feats, cfg, params, _images_)
+    n = len(theta)
+    if params.ori_peaks <= 0 or n == 0:
+        return np.arange(n), theta
+    t = tables(cfg, params)
+    hs = _smooth(hist, params.ori_smooth)
+    top = np.argmax(hs, axis=1)
+    num, den = _fraction(params.ori_peaks)
+    peak = (hs > np.roll(hs, 1, axis=1)) & (hs > np.roll(hs, -1, axis=1)) \
+        & (hs * den >= num * hs.max(axis=1, keepdims=True))
+    peak[np.arange(n), top] = False
+    r, k = np.nonzero(peak)
+    return np.r_[np.arange(n), r], np.r_[theta, _peak_theta(hs, r, k, t)]
+
+
+# ---------------------------------------------------------------- descriptor
+def _normalise(h, p: DescriptorParams):
+    """Block floating point, clamp, RootSIFT (or plain L2) and bytes of integer histograms (n, 128)."""
+    e = np.maximum(bit_length(h.max(axis=1)) - HIST_BITS, 0)
+    h = h >> e[:, None]
+    S = (h * h).sum(axis=1)
+    nrm = isqrt(S, 2 * HIST_BITS + 8)
+    cq = int(round(p.clamp * (1 << CLAMP_FRAC)))
+    T = _round_shift(nrm * cq, CLAMP_FRAC)
+    c = np.minimum(h, T[:, None])
+    qb = int(p.quant).bit_length() - 1
+    if p.root:
+        L1 = c.sum(axis=1)
+        ok = L1 > 0
+        R = np.where(ok, udiv(np.where(ok, 1 << RECIP_BITS, 0), np.where(ok, L1, 1), RECIP_BITS + 1), 0)
+        q = (c * R[:, None]) >> (RECIP_BITS - 2 * qb)
+        return round_sqrt_byte(q)
+    N = isqrt((c * c).sum(axis=1), 2 * HIST_BITS + 8)
+    ok = N > 0
+    R = np.where(ok, udiv(np.where(ok, 1 << RECIP_BITS, 0), np.where(ok, N, 1), RECIP_BITS + 1), 0)
+    v = (((c * R[:, None]) >> (RECIP_BITS - qb - 1)) + 1) >> 1
+    return np.minimum(v, 255).astype(np.uint8)
+
+
+def _orientation_tables(theta, t):
+    """Per descriptor and OriMag code b: the packed orientation weights ``F = fo << 32 | (2**ORI_FRAC -
+    fo)`` (``w F`` = both weighted contributions, one per 32-bit lane) and the first bin ``o0``."""
+    nb = t.nb
+    osh = ANGLE_BITS - (nb.bit_length() - 1) - ORI_FRAC
+    rel = (t.code_angle[None, :].astype(np.int64) - theta[:, None]) & ((1 << ANGLE_BITS) - 1)
+    rel = _round_shift(rel, osh)                          # Q.ORI_FRAC descriptor bins, 0 .. nb << ORI_FRAC
+    o0 = (rel >> ORI_FRAC) & (nb - 1)
+    fo = rel & ((1 << ORI_FRAC) - 1)
+    return (fo << 32) | ((1 << ORI_FRAC) - fo), o0.astype(np.intp)
+
+
+def describe(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFAULT_PARAMS, theta=None, _images_=None):
+    """``(theta, desc)``: 16-bit angles (int64) and the 128-byte descriptors (uint8) of ``feats``;
+    ``theta`` (16-bit angles, one per feature) skips the orientation histogram."""
+    p = params
+    feats = np.asarray(feats)
+    n = len(feats)
+    t = tables(cfg, p)
+    ns, nbins = t.ns, t.nb
+    nd = ns * ns * nbins
+    images = _images_ or _images(orimag, t)
+    if theta is None:
+        theta, _ = dominant_orientation(orimag, feats, cfg, p, images)
+    theta = np.asarray(theta, dtype=np.int64).reshape(n) & ((1 << ANGLE_BITS) - 1)
+    if n == 0:
+        return theta, np.zeros((0, nd), dtype=np.uint8)
+    cx, cy, d = _centres(feats, cfg)
+    off = (t.pad << POS_FRAC) + _HALF_BIL
+    cx, cy = (cx + off).astype(np.int32), (cy + off).astype(np.int32)
+    s = _step(d, t)
+    ti = _round_shift(theta, ANGLE_BITS - TRIG_INDEX_BITS) & ((1 << TRIG_INDEX_BITS) - 1)
+    A = _round_shift(s * t.cos[ti], TRIG_FRAC).astype(np.int32)
+    B = _round_shift(s * t.sin[ti], TRIG_FRAC).astype(np.int32)
+    F, O0 = _orientation_tables(theta, t)
+    R = p.region
+    sh = 2 * BIL_FRAC + GAUSS_FRAC - W_FRAC
+    g = t.g_desc.astype(np.int64).reshape(R, R)
+    g2 = t.g2.astype(np.int32)
+    cell = t.cell
+    # Per grid column: x weight to the sub-region of its block (2t+1) and to the one before (2 cell - (2t+1)),
+    # in units of 1/(2 cell); a corner outside the 4 x 4 grid gets weight 0 (and a harmless index).
+    blk = t.blk
+    wr = np.where(blk < ns, t.xw, 0).astype(np.int64)[None, None, :]
+    wl = np.where(blk >= 1, 2 * cell - t.xw, 0).astype(np.int64)[None, None, :]
+    cr, cl = np.minimum(blk, ns - 1), np.maximum(blk - 1, 0)
+    # Columns with a right / left sub-region (the others have weight 0 there and are skipped).
+    rcols = slice(0, int(np.count_nonzero(blk < ns)))
+    lcols = slice(int(np.count_nonzero(blk < 1)), R)
+    rows_i = np.arange(R)[:, None]
+    # Index of (row, x sub-region, orientation 0) in one descriptor's row accumulator, per sample.
+    base_r = ((rows_i * ns + cr[None, :]) * nbins).astype(np.intp)[None]
+    base_l = ((rows_i * ns + cl[None, :]) * nbins).astype(np.intp)[None]
+    # y weights as a (ns, R) matrix: row r gives (2t+1) to the sub-region of its block, the rest to the
+    # one before (the same rule as the columns).
+    wy = t.wy.astype(np.uint64)
+    raw = np.zeros((n, nd), dtype=np.int64)
+    nrow = R * ns * nbins
+
+    def fill(o, idx):
+        img = images(o)
+        k = len(idx)
+        AU, BU = A[idx, None] * g2[None, :], B[idx, None] * g2[None, :]     # (k, R): by column / by row
+        px = (cx[idx, None] + AU)[:, None, :] - BU[:, :, None]
+        py = (cy[idx, None] + BU)[:, None, :] + AU[:, :, None]
+        m, b = _sample(img, px, py, p)
+        w = (m * g + (1 << (sh - 1))) >> sh                                 # Q.W_FRAC
+        ib = b + (np.arange(k, dtype=np.intp) * t.code_angle.size)[:, None, None]
+        pk = w * np.take(F[idx], ib)
+        # Accumulator index of (row, x sub-region, orientation bin o0) of each sample.
+        g0 = np.take(O0[idx] + (np.arange(k, dtype=np.intp) * nrow)[:, None], ib)
+        acc = np.zeros(k * nrow, dtype=np.int64)
+        np.add.at(acc, (base_r[..., rcols] + g0[..., rcols]).ravel(), (pk[..., rcols] * wr[..., rcols]).ravel())
+        np.add.at(acc, (base_l[..., lcols] + g0[..., lcols]).ravel(), (pk[..., lcols] * wl[..., lcols]).ravel())
+        # y: the packed rows times the (ns, R) weights, modulo 2**64 (every lane of a sub-region stays
+        # below ``t.lane_bound`` < 2**32, so no carry crosses lanes and the lanes come out exact), then
+        # unpacked: bin o = w0 of o0 = o + w1 of o0 = o - 1.
+        cells = np.matmul(wy, acc.view(np.uint64).reshape(k, R, ns * nbins)).reshape(k, ns * ns, nbins)
+        lo, hi = (cells & np.uint64(_M32)).astype(np.int64), (cells >> np.uint64(32)).astype(np.int64)
+        lo[:, :, 1:] += hi[:, :, :-1]
+        lo[:, :, 0] += hi[:, :, -1]
+        raw[idx] = lo.reshape(k, nd)
+
+    _per_octave(feats, fill)
+    return theta, _normalise(raw, p)
+
+
+def descriptors(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFAULT_PARAMS):
+    """``(index, angles_rad, desc)`` as :func:`golden.descriptor.descriptors`: the integer pipeline; the
+    angles (16-bit binary angles inside) are converted to float radians for the common API."""
+    t = tables(cfg, params)
+    images = _images(orimag, t)
+    idx, theta = orientations(orimag, feats, cfg, params, images)
+    _, desc = describe(orimag, np.asarray(feats)[idx], cfg, params, theta=theta, _images_=images)
+    return idx, angle_to_rad(theta), desc
