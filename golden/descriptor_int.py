@@ -14,79 +14,87 @@ code per octave pixel, and Kp's feature record (``x, y`` integer octave pixels, 
 off_s`` in Q.``kp_frac_bits`` = Q.8).
 
 Formats (``Q.f`` = f fraction bits; "round" = add half an LSB, then arithmetic shift right, i.e.
-round half up; "floor" = plain arithmetic shift):
+round half up; "floor" = plain arithmetic shift). Chosen on the development set only (``siftrtl
+evaluate --set-name dev --param arithmetic=int``): every width below can be halved (Q.4 bilinear, Q.6
+orientation weight, a 10-bit sin/cos index, a 16-bit mantissa, Q.6 Gaussians, Q.2 magnitudes) without
+moving any rate by more than 0.06 point at 0.6, 0.7 or 0.8, so the widths were set by agreement with
+the float bytes (tests/test_golden_descriptor_int.py) and by what a datapath naturally has:
 
-* **Region step** ``s`` (octave pixels per grid unit): ROM ``STEP[d]``, unsigned Q.14, indexed by
-  the Q.8 scale distance ``d = (scale << 8) + off_s - (orimag_scale << 8)`` (clipped to the range a
-  legal feature can have: 1281 entries at the default), value ``round(2**14 * spacing * 2**(d /
-  (256 intervals)))``. 15 bits (max 1.59 * 2**14). Q.14: a step error of 2**-15 moves the outermost
-  sample (10.6 grid units from the centre) by 0.0003 px; a direct ROM avoids an exp2 unit.
-* **Angle** ``theta``: 16-bit binary angle (BAM, a full turn = 2**16, wraps for free). The dominant
-  orientation is first ``k * 256 + off`` in Q.8 OriMag bins (``k`` the peak bin, ``off`` the
-  parabolic offset), converted by the constant multiply ``(t * 58254 + 2**12) >> 13`` (58254 =
-  round(2**13 * 2**16 / (36 * 256)); error < 0.3 LSB over the turn). A power-of-two turn makes the
-  descriptor's relative orientation a subtraction and its 8 bins the top 3 bits.
-* **OriMag code angles**: ROM ``CODE_ANGLE[b] = round(b * 2**16 / 36)`` (36 x 16 bits; the codes are
-  10-degree bins, not a power of two of the turn).
-* **sin / cos**: ROM of ``2**TRIG_INDEX_BITS`` = 1024 entries per turn (a 256-entry quarter wave in
-  hardware), signed Q.14, indexed by ``theta`` rounded to 10 bits (0.35 degrees; the position error
-  at the outermost sample is 0.03 px). Grid vectors ``A = round(s cos / 2**14)``, ``B = round(s sin /
-  2**14)``: signed Q.14.
-* **Sample positions**: Q.15 octave pixels, signed 32 bits. The grid coordinates are half-integers
-  ``u, v in {-7.5 .. 7.5}``, so the hardware works on ``U = 2u, V = 2v`` (odd integers -15..15):
-  ``x = (cx << 7) + A U - B V``, ``y = (cy << 7) + B U + A V`` with ``cx, cy`` the Q.8 feature
-  position. Exact (no rounding). Axis-aligned for the orientation histogram: ``x = (cx << 7) + s U``.
-* **Bilinear weights**: positions rounded to Q.``BIL_FRAC`` = Q.6 (1/64 px); integer part = the
-  top-left pixel, fraction ``fx, fy`` in 0..63, weights ``64 - fx`` and ``fx``. Q.6 puts the
-  interpolation error (1/128 px) well below the 1/256 px of Kp's offsets' half-LSB... not needed,
-  and below what the bytes resolve (measured: Q.4 to Q.8 give the same dev-set rates within noise).
-  The nearest pixel (the orientation code) is the integer part plus ``fx >= 32`` (the same rounded
-  coordinate).
-* **Bilinear magnitude**: ``((m00 (64-fx) + m01 fx) (64-fy) + (m10 (64-fx) + m11 fx) fy)``: exact,
-  Q.12, 22 bits (594 * 2**12 < 2**22). ``mag_interp="nearest"``: ``m << 12``.
-* **Gaussian weights**: per-sample ROMs (256 entries each) of ``round(2**8 exp(-(u^2+v^2) / (2
-  sigma^2)))``, unsigned Q.8 (at most 255): ``ori_sigma`` = 4 for the orientation histogram,
-  ``desc_sigma`` = 8 for the descriptor. 8 bits: the weights only shape the histograms.
-* **Weighted magnitude** ``w = round(m G / 2**(12 + 8 - 4))``: Q.4 magnitude units, 14 bits (594 *
-  16 = 9504). The product before the shift is 30 bits.
-* **Orientation histogram**: 36 bins, sum of ``w`` (22 bits). Smoothing: the two [1, 1, 1] / 3
-  passes are one circular [1, 2, 3, 2, 1] convolution *without* the division by 9 (26 bits): the
-  peak, the parabola and the 0.8 test are all scale-free, so the division is dropped, not rounded.
-* **Peak**: the first highest bin ``k`` (``argmax``). Parabolic offset ``off = (r - l) / (2 D)``,
-  ``D = 2 h[k] - l - r >= 0``, in Q.8 bins (-128..128): ``|off| = floor((256 |r - l| + D) / (2 D))``
-  (round half up) by an 8-bit restoring divider (:func:`udiv`); 0 when ``D = 0`` (flat top, as the
-  float). Q.8 = 1/256 bin = 0.04 degrees.
+* **Region step** ``s`` (octave pixels per grid unit): ROM indexed by the Q.8 scale distance ``d =
+  (scale << 8) + off_s - (orimag_scale << 8)`` (clipped to the range a legal feature can have: 1281
+  entries at the default), value ``round(2**14 * spacing * 2**(d / (256 intervals)))``, unsigned Q.14
+  (15 bits, at most 1.59 * 2**14). A step error of 2**-15 moves the outermost sample (10.6 grid units
+  out) by 0.0003 px; a direct ROM avoids an exp2 unit.
+* **Angle** ``theta``: 16-bit binary angle (a full turn = 2**16, so it wraps for free and the
+  descriptor's relative orientation is one subtraction with its 8 bins in the top 3 bits). The peak is
+  first ``t = k * 256 + off`` in Q.8 OriMag bins, converted by the constant multiply ``(t * 58254 +
+  2**12) >> 13`` (58254 = round(2**13 * 2**16 / (36 * 256)); error < 0.3 LSB over the turn).
+* **OriMag code angles**: ROM ``round(b * 2**16 / 36)``, 36 x 16 bits (the codes are 10-degree bins,
+  not a power of two of the turn).
+* **sin / cos**: ROM of 2**12 entries per turn (a 1024-entry quarter wave in hardware), signed Q.14,
+  indexed by ``theta`` rounded to 12 bits (0.09 degrees: 0.02 px at the outermost sample). Grid
+  vectors ``A = round(s cos / 2**14)``, ``B = round(s sin / 2**14)``, signed Q.14. 12 bits rather than
+  10: a 10-bit index moves enough samples across pixel boundaries to flip their orientation code, and
+  the bytes within 1 level of the float fall from 99.3 % to 97.3 % (coffee, 1002 descriptors).
+* **Sample positions**: Q.15 octave pixels, signed 32 bits (at most 2**24). The grid coordinates are
+  half-integers ``u, v in {-7.5 .. 7.5}``, so the datapath uses ``U = 2u, V = 2v`` (odd, -15..15):
+  ``x = (cx << 7) + A U - B V``, ``y = (cy << 7) + B U + A V`` (``cx, cy`` the Q.8 position); exact.
+  Axis-aligned for the orientation histogram: ``x = (cx << 7) + s U``.
+* **Bilinear weights**: the position rounded to Q.6 (1/64 px): integer part = top-left pixel, fraction
+  ``fx, fy`` in 0..63, weights ``64 - fx`` and ``fx`` (6-bit multipliers; the 1/128 px rounding is far
+  below the sampling itself). Outside the image the magnitude is 0 (as the float).
+* **Nearest pixel** (the orientation code): the Q.15 position rounded to an integer, clamped to the
+  image (edge replication, as the float). From the full position, not the Q.6 one: that second
+  rounding flips codes at pixel boundaries (bytes within 1 level of the float: 95.8 % against 99.3 %).
+* **Bilinear magnitude**: ``(m00 (64-fx) + m01 fx) (64-fy) + (m10 (64-fx) + m11 fx) fy`` exactly,
+  Q.12, 22 bits (the 10-bit magnitude is at most 594). ``mag_interp="nearest"``: ``m << 12``.
+* **Gaussian weights**: per-sample ROMs (256 entries) of ``round(256 exp(-(u^2+v^2) / (2 sigma^2)))``,
+  unsigned Q.8 (at most 255): ``ori_sigma`` = 4 for the orientation histogram, ``desc_sigma`` = 8 for
+  the descriptor (8-bit multiplier; the weights only shape the histograms).
+* **Weighted magnitude** ``w = round(m G / 2**16)``: Q.4 magnitude units, 14 bits (at most 9467; the
+  product before the shift is 30 bits).
+* **Orientation histogram**: 36 bins, sums of ``w`` (22 bits). The two [1, 1, 1] / 3 smoothing passes
+  are applied *without* the divisions (a circular [1, 2, 3, 2, 1], 26 bits): the peak, the parabola and
+  the 0.8 test are scale-free, so the division is dropped, not rounded.
+* **Peak**: the first highest bin ``k``. Parabolic offset ``(r - l) / (2 D)``, ``D = 2 h[k] - l - r >=
+  0``, in Q.8 bins (-128..128; 0.04 degrees): ``|off| = floor((256 |r - l| + D) / (2 D))`` (round half
+  up), an 8-bit restoring division (:func:`udiv_restoring`); 0 when ``D = 0`` (flat top, as the float).
 * **Extra peaks**: strict local maxima with ``hs * 5 >= 4 * max`` (``ori_peaks`` = 0.8 as the exact
-  fraction 4/5; :func:`_fraction` for other values): constant multiplies, no divider.
-* **Relative orientation** of a sample: ``rel = (CODE_ANGLE[b] - theta) mod 2**16``, rounded to
-  Q.``ORI_FRAC`` = Q.5 of a descriptor bin (45 degrees / 32 = 1.4 degrees, finer than the 10-degree
-  codes need): bin ``o0 = rel' >> 5 mod 8``, weights ``32 - fo`` and ``fo``.
-* **Spatial weights**: exact. The 16 grid columns fall in 5 blocks of 4 (columns 4k-2 .. 4k+1)
-  between sub-region centres; column ``t`` of block ``k`` gives ``(2t + 1) / 8`` to sub-region ``k``
-  and ``1 - (2t + 1) / 8`` to ``k - 1`` (in eighths: 1, 3, 5, 7 and 7, 5, 3, 1): the float's
-  trilinear weights are multiples of 1/8 at this grid, so Q.3 per axis loses nothing. Samples whose
-  corner falls outside the 4 x 4 grid are dropped, as in the float.
-* **Descriptor histogram**: per bin the exact sum of ``w (32 - fo | fo) wx wy`` (Q.4 + 5 + 3 + 3,
-  at most 2**14 * 2**11 * 256 = 2**33: a 34-bit accumulator). The x weights and the orientation
-  split are accumulated per grid row (4 adds per sample), the y weights combine whole rows
-  (block sums ``S0 = sum r`` and ``S1 = sum (2t+1) r``: cell ``j`` = ``S1[j] + 8 S0[j+1] - S1[j+1]``).
-* **Block floating point**: each descriptor's 128 values are shifted right (floor) by ``e =
-  max(0, bitlen(max) - HIST_BITS)`` so that the largest has at most ``HIST_BITS`` = 20 bits (a
-  leading-one detector and a barrel shifter): every later width is then fixed whatever the contrast.
-  20 bits: the smallest RootSIFT byte (1) needs ``v / sum v`` to about 1e-6.
-* **Norm and clamp**: ``S = sum h^2`` (47 bits), ``n = isqrt(S)`` (24 bits, exact floor square root
-  by the 24-step digit-by-digit method, :func:`isqrt`), threshold ``T = round(n * 13107 / 2**16)``
-  (``clamp`` = 0.2 as Q.16), ``c = min(h, T)``. Lowe's first normalisation is folded in: clamping
-  ``h / |h|`` at 0.2 is clamping ``h`` at ``0.2 |h|``, with no per-element divide.
+  fraction 4/5): constant multiplies, no divider.
+* **Relative orientation** of a sample: ``(code_angle[b] - theta) mod 2**16`` rounded to Q.8 of a
+  45-degree descriptor bin (0.18 degrees): bin ``o0 = rel >> 8 mod 8``, weights ``256 - fo`` and ``fo``
+  (8-bit multiplier). Q.5 rounds small weights of strong edges to 0, which RootSIFT amplifies (bytes
+  within 1 level of the float: 98.0 % at Q.5, 99.3 % at Q.8); Q.10 would break the 32-bit lane bound
+  below.
+* **Spatial weights**: exact. Grid column ``c`` sits at sub-region coordinate ``(2c - 3) / 8``, so the
+  float's trilinear weights are multiples of 1/8: in eighths ``(1, 3, 5, 7)`` to the sub-region on one
+  side and ``(7, 5, 3, 1)`` to the other (3-bit constants per axis); corners outside the 4 x 4 grid
+  are dropped, as in the float.
+* **Descriptor histogram**: per bin the exact sum of ``w (256 - fo | fo) wx wy`` in units of Q.4 x
+  Q.8 x 1/64, at most :data:`tables`' ``lane_bound`` = 3.87e9 < 2**32 for any 10-bit magnitude (a
+  32-bit accumulator per bin; the table build refuses formats that would exceed it).
+* **Block floating point**: each descriptor's 128 values are shifted right (floor) by ``e = max(0,
+  bitlen(max) - 20)`` (a leading-one detector and a barrel shifter), so that every later width is
+  fixed whatever the contrast: 20-bit values (the smallest RootSIFT byte, 1, needs ``v / sum v`` to
+  about 1e-6).
+* **Norm and clamp**: ``S = sum h^2`` (47 bits), ``n = isqrt(S)`` (24 bits: the exact floor square root
+  by the 24-step digit-by-digit method, :func:`isqrt`), ``T = round(n * 13107 / 2**16)`` (``clamp`` = 0.2
+  as Q.16), ``c = min(h, T)``. Lowe's first normalisation is folded in: clamping ``h / |h|`` at 0.2 is
+  clamping ``h`` at ``0.2 |h|``, with no per-element divide.
 * **RootSIFT** (``root``, the default): the second L2 normalisation cancels in the L1 one, so the
-  byte is ``round(512 sqrt(c / L1))``, ``L1 = sum c`` (27 bits). One reciprocal per descriptor,
-  ``R = floor(2**45 / L1)`` (a 45-bit restoring division, :func:`udiv`), then per element ``q = (c R)
-  >> 27`` = ``512**2 c / L1`` floored (``c R <= 2**45`` since ``c <= L1``), and the byte ``min(255,
-  round(sqrt(q)))`` = the number of ``k in 1..255`` with ``q > k (k - 1)`` (a 255-entry threshold
-  ROM, 8 comparisons by binary search; :func:`round_sqrt_byte`, equal to ``(isqrt(4 q) + 1) >> 1``).
-  ``quant`` must be a power of two (512 = 2**9).
+  byte is ``round(512 sqrt(c / L1))``, ``L1 = sum c`` (27 bits). One reciprocal per descriptor, ``R =
+  floor(2**45 / L1)`` (a 46-step restoring division), then per element ``q = (c R) >> 27`` (``c R <=
+  2**45`` since ``c <= L1``; q = 512**2 c / L1 floored, 19 bits) and the byte ``min(255,
+  round(sqrt(q)))`` = the number of ``k in 1..255`` with ``q > k (k - 1)`` (a 255-entry threshold ROM
+  searched in 8 comparisons, or ``(isqrt(4 q) + 1) >> 1``: :func:`round_sqrt_byte`). ``quant`` must be
+  a power of two (512).
 * **Plain descriptor** (``root=False``): ``N = isqrt(sum c^2)``, ``R = floor(2**45 / N)``, byte
-  ``min(255, ((c R >> (45 - 10)) + 1) >> 1)`` = ``round(512 c / N)``.
+  ``min(255, ((c R >> 35) + 1) >> 1)`` = ``round(512 c / N)``.
+
+The model evaluates some of this faster than the datapath would, with the same integers (each checked
+by a test): the dividers as numpy floor division, the byte as a table of :func:`round_sqrt_byte`, the
+bilinear on two packed words per pixel, and the descriptor accumulation with both orientation weights
+of a sample in the two 32-bit lanes of one int64 (the lane bound above keeps the lanes apart).
 
 Vectorised over features: per octave and chunk of descriptors, numpy arrays of shape (n, 256);
 the only Python loops run over octaves, chunks and the bits of the dividers / square roots.
@@ -106,22 +114,22 @@ from .descriptor import DEFAULT_PARAMS, DescriptorParams
 __all__ = ["STEP_FRAC", "ANGLE_BITS", "TRIG_FRAC", "TRIG_INDEX_BITS", "POS_FRAC", "BIL_FRAC", "GAUSS_FRAC",
            "W_FRAC", "OFF_FRAC", "ORI_FRAC", "HIST_BITS", "RECIP_BITS", "CLAMP_FRAC",
            "isqrt", "udiv", "udiv_restoring", "bit_length", "round_sqrt_byte", "bilinear", "angle_to_rad", "tables",
-           "dominant_orientation", "orientations", "describe", "descriptors"]
+           "dominant_orientation", "orientations", "histograms", "normalise", "describe", "descriptors"]
 
 STEP_FRAC = 14        #: region step s, unsigned Q.14 octave pixels per grid unit
 ANGLE_BITS = 16       #: angles: binary angle, 2**16 per turn
 TRIG_FRAC = 14        #: sin / cos ROM, signed Q.14
-TRIG_INDEX_BITS = 12  #: sin / cos ROM entries per turn: 2**10
+TRIG_INDEX_BITS = 12  #: sin / cos ROM entries per turn: 2**12
 POS_FRAC = 15         #: sample positions, Q.15 octave pixels (half-integer grid doubled)
 BIL_FRAC = 6          #: bilinear weights Q.6
 GAUSS_FRAC = 8        #: Gaussian weight ROMs, unsigned Q.8
 W_FRAC = 4            #: weighted magnitude, Q.4
 OFF_FRAC = 8          #: parabolic peak offset, Q.8 OriMag bins
-ORI_FRAC = 8          #: descriptor orientation interpolation weight, Q.5 of a 45-degree bin
+ORI_FRAC = 8          #: descriptor orientation interpolation weight, Q.8 of a 45-degree bin
 HIST_BITS = 20        #: mantissa of the block-floating descriptor histogram
 RECIP_BITS = 45       #: reciprocal floor(2**45 / L1)
 CLAMP_FRAC = 16       #: clamp threshold factor, Q.16
-_CHUNK = 192          #: descriptors per vectorised batch (keeps the (n, 256) arrays in cache)
+_CHUNK = 128          #: descriptors per vectorised batch (keeps the (n, 256) arrays in cache)
 
 
 # ---------------------------------------------------------------- arithmetic primitives
@@ -493,8 +501,9 @@ def orientations(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFA
 
 
 # ---------------------------------------------------------------- descriptor
-def _normalise(h, p: DescriptorParams):
-    """Block floating point, clamp, RootSIFT (or plain L2) and bytes of integer histograms (n, 128)."""
+def normalise(h, p: DescriptorParams = DEFAULT_PARAMS):
+    """The bytes (uint8, (n, 128)) of raw integer histograms ``h`` (int64, (n, 128)): block floating
+    point, clamp, RootSIFT (or plain L2 with ``root=False``) as the module docstring says."""
     e = np.maximum(bit_length(h.max(axis=1)) - HIST_BITS, 0)
     h = h >> e[:, None]
     S = (h * h).sum(axis=1)
@@ -528,8 +537,10 @@ def _orientation_tables(theta, t):
     return (fo << 32) | ((1 << ORI_FRAC) - fo), o0.astype(np.intp)
 
 
-def describe(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFAULT_PARAMS, theta=None, _images_=None):
-    """``(theta, desc)``: 16-bit angles (int64) and the 128-byte descriptors (uint8) of ``feats``;
+def histograms(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFAULT_PARAMS, theta=None,
+               _images_=None):
+    """``(theta, raw)``: 16-bit angles (int64) and the raw integer descriptor histograms (int64, (n, 128),
+    units Q.W_FRAC x Q.ORI_FRAC x 1/8 x 1/8, row-major over sub-regions then orientation) of ``feats``;
     ``theta`` (16-bit angles, one per feature) skips the orientation histogram."""
     p = params
     feats = np.asarray(feats)
@@ -542,7 +553,7 @@ def describe(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFAULT_
         theta, _ = dominant_orientation(orimag, feats, cfg, p, images)
     theta = np.asarray(theta, dtype=np.int64).reshape(n) & ((1 << ANGLE_BITS) - 1)
     if n == 0:
-        return theta, np.zeros((0, nd), dtype=np.uint8)
+        return theta, np.zeros((0, nd), dtype=np.int64)
     cx, cy, d = _centres(feats, cfg)
     off = (t.pad << POS_FRAC) + _HALF_BIL
     cx, cy = (cx + off).astype(np.int32), (cy + off).astype(np.int32)
@@ -600,7 +611,14 @@ def describe(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFAULT_
         raw[idx] = lo.reshape(k, nd)
 
     _per_octave(feats, fill)
-    return theta, _normalise(raw, p)
+    return theta, raw
+
+
+def describe(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFAULT_PARAMS, theta=None, _images_=None):
+    """``(theta, desc)``: 16-bit angles (int64) and the 128-byte descriptors (uint8) of ``feats``;
+    ``theta`` (16-bit angles, one per feature) skips the orientation histogram."""
+    theta, raw = histograms(orimag, feats, cfg, params, theta, _images_)
+    return theta, normalise(raw, params)
 
 
 def descriptors(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFAULT_PARAMS):

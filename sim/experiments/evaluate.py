@@ -300,13 +300,26 @@ def bench_golden(img: np.ndarray, cfg: SiftConfig = DEFAULT, repeats: int = 5,
     """Wall time per frame of the golden pipeline + descriptors and of OpenCV SIFT (detect + compute)
     on the same frame in the same run (median of ``repeats``), their ratio, and the descriptor time
     per feature. The ratio is against OpenCV with its default threads (what a user runs); OpenCV
-    restricted to one thread, like numpy's golden model, is timed beside it."""
+    restricted to one thread, like numpy's golden model, is timed beside it.
+
+    The software stage is timed twice on the same detection in the same loop: the float reference
+    (``params`` with ``arithmetic="float"``: ``golden_describe_float_s``, ``descriptor_s_per_feature``) and
+    the integer descriptor (``arithmetic="int"``: ``golden_describe_int_s``,
+    ``descriptor_int_s_per_feature``), with ``descriptor_int_ratio`` = int / float. "Per feature" is
+    per descriptor (a feature with extra orientation peaks has several). The frame totals and
+    ``ratio`` use ``params`` as given."""
+    import dataclasses
+
     from golden.pipeline import run
+
     img = np.asarray(img, dtype=np.uint8)
     sift = cv2.SIFT_create()
     t_det, t_desc, t_cv, t_cv1 = [], [], [], []
-    n = n_desc = n_cv = 0
+    t_flt, t_int = [], []
+    n = n_desc = n_cv = n_flt = n_int = 0
     threads = cv2.getNumThreads()
+    p_flt = dataclasses.replace(params, arithmetic="float")
+    p_int = dataclasses.replace(params, arithmetic="int")
     for _ in range(max(1, int(repeats))):
         t0 = time.perf_counter()
         fr = run(img, cfg)
@@ -322,18 +335,32 @@ def bench_golden(img: np.ndarray, cfg: SiftConfig = DEFAULT, repeats: int = 5,
             t5 = time.perf_counter()
         finally:
             cv2.setNumThreads(threads)
+        # The two arithmetics of the software stage, one after the other on the same detection.
+        ta = time.perf_counter()
+        n_flt = len(descriptors(fr.orimag, fr.features, cfg, p_flt)[0])
+        tb = time.perf_counter()
+        n_int = len(descriptors(fr.orimag, fr.features, cfg, p_int)[0])
+        tc = time.perf_counter()
+        t_flt.append(tb - ta)
+        t_int.append(tc - tb)
         t_det.append(t1 - t0)
         t_desc.append(t2 - t1)
         t_cv.append(t3 - t2)
         t_cv1.append(t5 - t4)
         n, n_desc, n_cv = len(fr.features), len(idx), len(kps)
     det, desc, cv, cv1 = (float(np.median(t)) for t in (t_det, t_desc, t_cv, t_cv1))
+    flt, dint = float(np.median(t_flt)), float(np.median(t_int))
+    per_flt = flt / n_flt if n_flt else 0.0
+    per_int = dint / n_int if n_int else 0.0
     return {
         "golden_s_per_frame": det + desc, "golden_detect_s": det, "golden_describe_s": desc,
         "opencv_s_per_frame": cv, "ratio": (det + desc) / cv if cv > 0 else float("inf"),
         "opencv_threads": int(threads), "opencv_1thread_s_per_frame": cv1,
         "ratio_1thread": (det + desc) / cv1 if cv1 > 0 else float("inf"),
-        "descriptor_s_per_feature": desc / n_desc if n_desc else 0.0,
+        "descriptor_s_per_feature": per_flt, "golden_describe_float_s": flt,
+        "descriptor_int_s_per_feature": per_int, "golden_describe_int_s": dint,
+        "descriptor_int_ratio": per_int / per_flt if per_flt > 0 else float("inf"),
+        "golden_descriptors_int": int(n_int),
         "golden_features": int(n), "golden_descriptors": int(n_desc), "opencv_features": int(n_cv),
         "repeats": int(repeats), "size": [int(img.shape[1]), int(img.shape[0])],
     }
