@@ -169,6 +169,27 @@ def test_filter_timing():
     assert side.memory_bits == FW * (60 + 3 * 5)                           # sideband in lb0..lb2
 
 
+@pytest.mark.parametrize("pace", [2, 3])
+def test_filter_flush_pace(pace):
+    """``flush_pace`` p (octave o of the DoG block uses 2**o): the flush takes one step per p cycles, so
+    the last output leaves ``(lag - 1) * p + 2`` cycles after the last input; the image is unchanged, and
+    a second frame right behind it too."""
+    k = DEFAULT.kernels[1][2]
+    frames = [make_image(0, 8, FW, FH), make_image(2, 9, FW, FH)]
+    dut = GaussianFilter(DEFAULT, k, FW, FH, flush_pace=pace)
+    got, cycles = run_streams(dut, {dut.i: frame_payloads(frames[0])}, {"o": (dut.o, FW * FH)})
+    assert cycles == FW * FH + (dut.lag - 1) * pace + 2, (cycles, dut.lag)
+    assert np.array_equal(payloads_to_image(got["o"], FW, FH), gaussian(frames[0], k, DEFAULT))
+    dut2 = GaussianFilter(DEFAULT, k, FW, FH, flush_pace=pace)
+    items = frame_payloads(frames[0]) + frame_payloads(frames[1])
+    got2, _ = run_streams(dut2, {dut2.i: items}, {"o": (dut2.o, 2 * FW * FH)})
+    for n, img in enumerate(frames):
+        out = got2["o"][n * FW * FH:(n + 1) * FW * FH]
+        assert np.array_equal(payloads_to_image(out, FW, FH), gaussian(img, k, DEFAULT)), n
+    with pytest.raises(ValueError, match="flush_pace must be an integer >= 1, got 0"):
+        GaussianFilter(DEFAULT, k, FW, FH, flush_pace=0)
+
+
 def test_filter_latency_first_output():
     """(f) at full rate the first output leaves lag + 1 cycles after the first input."""
     k = DEFAULT.kernels[0][2]
