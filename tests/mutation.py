@@ -34,8 +34,8 @@ BLOCKS = {
     "arbiter": (["hdl/kp/arbiter.py"], ["tests/test_hdl_arbiter.py"]),
     "kpfifo": (["hdl/kp/fifo.py"], ["tests/test_hdl_kpfifo.py"]),
     "cordic": (["hdl/orimag/cordic.py"],
-               ["tests/test_hdl_cordic.py", "tests/test_hdl_orimag.py", "tests/test_camera.py",
-                "-k", "not exhaustive and not verilator and not whole_frames and not vga"]),
+               ["tests/test_hdl_cordic.py", "tests/test_hdl_orimag.py", "tests/test_camera.py::"
+                "test_cordic_bank_keeps_order_and_values", "-k", "not exhaustive and not verilator"]),
     "gauss": (["hdl/dog/gauss.py"], ["tests/test_hdl_dog.py", "-k", "filter"]),
     "cascade": (["hdl/dog/cascade.py"], ["tests/test_hdl_dog.py", "-k", "dog_block or decimator"]),
     "kp": (["hdl/kp/core.py", "hdl/kp/refine.py", "hdl/kp/extremum.py"], ["tests/test_hdl_kp.py"]),
