@@ -93,6 +93,11 @@ def run_block(block: str, out: Path, children: int, every: int = 1) -> dict:
     with open(d / "run.log", "w") as log:
         subprocess.run(["mutmut", "run", "--max-children", str(children), *SAMPLES[every]], cwd=d,
                        stdout=log, stderr=subprocess.STDOUT)
+    return report_block(block, d, every, time.time() - t)
+
+
+def report_block(block: str, d: Path, every: int = 1, wall_s: float | None = None) -> dict:
+    """The counts and survivors of a block's mutmut directory ``d`` (also after an interrupted run)."""
     res = {n: s for n, s in results(d).items() if s != "not checked"}
     counts = Counter(res.values())
     survivors = [n for n, s in res.items() if s not in ("killed", "timeout")]
@@ -105,7 +110,8 @@ def run_block(block: str, out: Path, children: int, every: int = 1) -> dict:
             "timeout": counts["timeout"], "survived": counts["survived"], "no_tests": counts["no tests"],
             "other": {k: v for k, v in counts.items()
                       if k not in ("killed", "timeout", "survived", "no tests")},
-            "sample": f"1 in {every}" if every > 1 else "all", "wall_s": round(time.time() - t, 1)}
+            "sample": f"1 in {every}" if every > 1 else "all",
+            "wall_s": None if wall_s is None else round(wall_s, 1)}
 
 
 def main(argv=None) -> int:
@@ -115,6 +121,8 @@ def main(argv=None) -> int:
     p.add_argument("--children", type=int, default=2)
     p.add_argument("--every", type=int, default=1, choices=sorted(SAMPLES),
                    help="run only the mutants whose number is a multiple of K")
+    p.add_argument("--report", action="store_true",
+                   help="only recount the blocks already run in DIR (no mutmut run)")
     a = p.parse_args(argv)
     unknown = [b for b in a.blocks if b not in BLOCKS]
     if unknown:
@@ -125,8 +133,17 @@ def main(argv=None) -> int:
     summary_path = a.out / "summary.json"
     summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
     for b in a.blocks or list(BLOCKS):
-        print(f"{b}: mutating {' '.join(BLOCKS[b][0])} ...", flush=True)
-        summary[b] = run_block(b, a.out, a.children, a.every)
+        if a.report:
+            if not (a.out / b / "mutants").is_dir():
+                continue
+            res = report_block(b, a.out / b, summary.get(b, {}).get("every", a.every))
+        else:
+            print(f"{b}: mutating {' '.join(BLOCKS[b][0])} ...", flush=True)
+            res = run_block(b, a.out, a.children, a.every)
+        res["every"] = summary.get(b, {}).get("every", a.every) if a.report else a.every
+        # re-read: another run may have written its blocks meanwhile
+        summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
+        summary[b] = res
         summary_path.write_text(json.dumps(summary, indent=1) + "\n")
     print(f"{'block':<8} {'mutants':>7} {'killed':>7} {'timeout':>7} {'survived':>8} {'no tests':>8}  score   sample")
     for r in summary.values():
