@@ -76,7 +76,7 @@ def add_parsers(sub) -> None:
     s.add_argument("--quick", action="store_true", help="dog-bits: 2 images x 2 transforms")
     s.add_argument("--ratio", type=float, default=MATCH_RATIO, help=f"dog-bits ratio test (default {MATCH_RATIO})")
     s.add_argument("--size", default="320x240", metavar="WxH", help="frame size (default 320x240)")
-    s.add_argument("--pixel-hz", type=float, help="fifo-depth: pixel clock (default width*height*30)")
+    s.add_argument("--pixel-hz", type=float, help="fifo-depth: pixel clock (default: the sensor timing's, (w + h_blank)·(h + v_blank)·fps)")
     s.add_argument("--workers", type=int, default=1, help="Dask workers on this machine (default 1)")
     s.add_argument("--cluster", metavar="ADDRESS|local[:N]", help="as explore --cluster (overrides --workers)")
     s.add_argument("--out", default="sweep", metavar="DIR", help="output directory (default ./sweep)")
