@@ -161,6 +161,21 @@ def test_photo_bit_exact():
     assert st["cand_cycles_max"] >= KP_CYCLES["cand_keep"]
 
 
+def test_cycle_model_and_storage_literals():
+    """README's figures of the documented state machine, pinned as literals (the RTL's cycles are measured
+    against ``kp_cycles`` elsewhere; these catch a change of the model itself): the 9-step divider (8 with
+    the paper's 0.5 threshold, 12 when the threshold's lowest set bit is bit 0), the worst single check
+    (138 cycles; 134 with the paper preset) and the row storage (161,280 bits; 94,080 with the paper's
+    5-bit DoG; the Yosys estimate's RAM bits of the Kp block)."""
+    from golden.config import preset
+    from hdl.kp.core import divider_schedule
+    paper = DEFAULT.replace(**preset("paper"))
+    assert divider_schedule(DEFAULT) == (9, 2, 9) and kp_cycles(DEFAULT)["check_max"] == 138
+    assert divider_schedule(paper) == (8, 0, 8) and kp_cycles(paper)["check_max"] == 134
+    assert divider_schedule(DEFAULT.replace(refine_margin=1)) == (9, 8, 12)
+    assert Kp(DEFAULT).memory_bits == 161_280 and Kp(paper).memory_bits == 94_080
+
+
 def test_verilog_converts():
     """Kp for the paper's configuration and for signed 9-bit DoG, and the whole FIFOs + arbiter + Kp."""
     from hdl.kp import KpBlock

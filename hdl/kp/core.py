@@ -164,8 +164,9 @@ class Kp(wiring.Component):
         self.rows = 2 * cfg.window_rows + 4
         self.lanes = 3
         self.bounds = kp_widths(cfg)
+        # row buffers: the DoG word and its middle scales' pre-test bits, ``rows`` rows per octave
         self.memory_bits = self.rows * sum(cfg.octave_size(o)[0] for o in self.octaves) \
-            * cfg.dog_count * cfg.dog_bits
+            * (cfg.dog_count * cfg.dog_bits + cfg.dog_count - 2)
         super().__init__({
             "i": In(stream.Signature(arbiter_layout(len(self.octaves), dog_layout(cfg)))),
             "o": Out(stream.Signature(feature_layout(cfg))),
