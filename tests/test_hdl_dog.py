@@ -169,7 +169,7 @@ def test_filter_timing():
     assert side.memory_bits == FW * (60 + 3 * 5)                           # sideband in lb0..lb2
 
 
-@pytest.mark.parametrize("pace", [2, 3])
+@pytest.mark.parametrize("pace", [2, 3, 4])
 def test_filter_flush_pace(pace):
     """``flush_pace`` p (octave o of the DoG block uses 2**o): the flush takes one step per p cycles, so
     the last output leaves ``(lag - 1) * p + 2`` cycles after the last input; the image is unchanged, and
@@ -188,6 +188,51 @@ def test_filter_flush_pace(pace):
         assert np.array_equal(payloads_to_image(out, FW, FH), gaussian(img, k, DEFAULT)), n
     with pytest.raises(ValueError, match="flush_pace must be an integer >= 1, got 0"):
         GaussianFilter(DEFAULT, k, FW, FH, flush_pace=0)
+    for name in ("fine", "row_frac"):
+        for bad in (17, -1):
+            with pytest.raises(ValueError, match=f"{name} must be an integer in 0..16, got {bad}"):
+                GaussianFilter(DEFAULT, k, FW, FH, **{name: bad})
+
+
+def test_filter_busy_while_its_last_output_waits():
+    """``busy`` (the simulation's idle test) stays 1 while the frame's last output waits on ``o`` for a
+    sink that stopped taking, and falls once it is taken."""
+    k = DEFAULT.kernels[0][1]
+    w, h = 9, 7
+    img = make_image(0, 4, w, h)
+    dut = GaussianFilter(DEFAULT, k, w, h)
+    sim = Simulator(dut)
+    sim.add_clock(1e-8)
+    seen = {}
+
+    async def src(ctx):
+        for p in frame_payloads(img):
+            ctx.set(dut.i.payload, p)
+            ctx.set(dut.i.valid, 1)
+            await ctx.tick().until(dut.i.ready)
+        ctx.set(dut.i.valid, 0)
+
+    async def sink(ctx):
+        taken = 0
+        ctx.set(dut.o.ready, 1)
+        while taken < w * h - 1:
+            _, _, valid = await ctx.tick().sample(dut.o.valid)
+            taken += valid
+        ctx.set(dut.o.ready, 0)                 # the last output is not taken
+        await ctx.tick().until(dut.o.valid)
+        for _ in range(5):
+            await ctx.tick()
+        seen["waiting"] = (ctx.get(dut.o.valid), ctx.get(dut.busy))
+        ctx.set(dut.o.ready, 1)
+        await ctx.tick()
+        ctx.set(dut.o.ready, 0)
+        await ctx.tick()
+        seen["after"] = (ctx.get(dut.o.valid), ctx.get(dut.busy))
+
+    sim.add_testbench(src)
+    sim.add_testbench(sink)
+    sim.run()
+    assert seen["waiting"] == (1, 1) and seen["after"] == (0, 0), seen
 
 
 def test_filter_latency_first_output():

@@ -162,7 +162,7 @@ class GaussianFilter(wiring.Component):
 
     Attributes: ``lag`` (= ``3*width + 11`` steps), ``latency`` (``lag + 1`` cycles, pixel in to
     the same pixel out at full rate), ``cycles_per_frame`` (``width*height + lag``),
-    ``multipliers`` (coefficient multipliers of both passes), ``norm_multipliers`` (2),
+    ``multipliers`` (coefficient multipliers of both passes; the two ÷N multipliers come on top),
     ``line_buffers`` (6, or fewer when the outer taps are 0), ``memory_bits`` (line buffers).
     """
 
@@ -170,9 +170,9 @@ class GaussianFilter(wiring.Component):
                  row_frac: int | None = None, flush_pace: int = 1):
         self.kernel = check_kernel(kernel, getattr(cfg, "coef_max", 255))
         if fine is None:
-            fine = getattr(cfg, "dog_frac_bits", 0) + getattr(cfg, "dog_round_bits", 0)
+            fine = cfg.dog_frac_bits + cfg.dog_round_bits
         if row_frac is None:
-            row_frac = getattr(cfg, "row_frac_bits", 0)
+            row_frac = cfg.row_frac_bits
         for name, v in (("fine", fine), ("row_frac", row_frac)):
             if not isinstance(v, int) or isinstance(v, bool) or not 0 <= v <= 16:
                 raise ValueError(f"{name} must be an integer in 0..16, got {v!r}")
@@ -197,7 +197,6 @@ class GaussianFilter(wiring.Component):
         self.cycles_per_frame = width * height + self.lag
         distinct = self.kernel[:RADIUS + 1]
         self.multipliers = 2 * sum(1 for v in distinct if v > 1)
-        self.norm_multipliers = 2
         # Line buffers: rows y-1 .. y-6 of the column window, but a kernel whose outer taps are 0
         # (e.g. 0 0 2 13 2 0 0) never multiplies its outermost rows: those memories are left out.
         # The centre row (lb2, border pass-through and sideband) is always kept.
