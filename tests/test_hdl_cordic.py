@@ -295,3 +295,28 @@ def test_other_orientation_bins():
         assert len(dut.o.payload.ori) == width and len(dut.o.payload.mag) == cfg.mag_bits
         assert len(dut.i.payload.dx) == len(dut.i.payload.dy) == 9     # eq. 8-9: differences of u8 pixels
         check_cordic(pairs, cfg)
+
+
+def test_bank_with_tags_gaps_and_stalls():
+    """A bank of 2 or 3 modules behind one pair of ports carries each pixel's tag with its result, in
+    order, whatever the source's gaps and the sink's stalls; one unit (or none named) is the plain module;
+    the bank's attributes are one module's."""
+    import pytest
+    from hdl.orimag.cordic import CordicBank, _Bank
+    rng = np.random.default_rng(3)
+    pairs = np.concatenate([rng.integers(-255, 256, size=(60, 2)), np.array(CORNERS)])
+    gm, gb = cordic(pairs[:, 0], pairs[:, 1], DEFAULT)
+    for units in (2, 3):
+        dut = CordicBank(DEFAULT, units, tag_shape=unsigned(7))
+        assert isinstance(dut, _Bank) and len(dut.units) == units
+        assert dut.cycles_per_pixel == dut.latency == 21 and len(dut.busy) == 1
+        items = [{"dx": int(a), "dy": int(b), "tag": k % 128} for k, (a, b) in enumerate(pairs)]
+        got, _ = run_streams(dut, {dut.i: items}, {"o": (dut.o, len(items))}, gap=0.3, stall=0.4, seed=units,
+                             max_cycles=40_000)           # about 21 * 112 / units cycles, doubled by stalls
+        assert [p["tag"] for p in got["o"]] == [k % 128 for k in range(len(items))]
+        assert np.array_equal([p["mag"] for p in got["o"]], gm)
+        assert np.array_equal([p["ori"] for p in got["o"]], gb)
+    assert isinstance(CordicBank(DEFAULT), Cordic) and isinstance(CordicBank(DEFAULT, 1), Cordic)
+    assert len(_Bank(DEFAULT, 1).units) == 1
+    with pytest.raises(ValueError, match="^a CORDIC bank needs at least one module, got 0$"):
+        _Bank(DEFAULT, 0)
