@@ -176,6 +176,17 @@ def test_cycle_model_and_storage_literals():
     assert Kp(DEFAULT).memory_bits == 161_280 and Kp(paper).memory_bits == 94_080
 
 
+@pytest.mark.parametrize("dy,dx", [(-1, -1), (-1, 1), (1, -1), (1, 1)])
+def test_one_neighbour_decides(dy, dx):
+    """A peak beaten only by one diagonal neighbour in its own scale (the window pixel read ahead in IDLE
+    among them): that neighbour is the extremum, the peak a non-candidate, as golden says."""
+    d = np.zeros((PATH_CFG.dog_count, 24, 24), np.int16)
+    for y0, x0 in ((9, 9), (14, 15)):
+        d[2, y0, x0] = 40
+        d[2, y0 + dy, x0 + dx] = 41
+    check_frame(PATH_CFG, [d])
+
+
 def test_verilog_converts():
     """Kp for the paper's configuration and for signed 9-bit DoG, and the whole FIFOs + arbiter + Kp."""
     from hdl.kp import KpBlock

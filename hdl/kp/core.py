@@ -293,7 +293,9 @@ class Kp(wiring.Component):
         m.d.comb += ld_col.eq(px + ld_dx - 1)
         rdata = Signal(word_shape)
         # In IDLE the read of the window's first pixel (row cy-1, column x-1 of the incoming word's
-        # octave) is issued together with the accept, so a non-candidate costs one cycle less.
+        # octave) is issued together with the accept. Its data is never captured: PRE issues the same
+        # read again (ld_k = 0) and LOAD takes that one, so this read is dead logic (found by mutation
+        # testing: changing its column changes nothing); kept until the area and Fmax figures are redone.
         in_slot = Signal(range(R))
         m.d.comb += in_slot.eq(Mux(cur_slot >= L + 1, cur_slot - (L + 1), cur_slot + R - (L + 1)))
         rd_idle = Signal()
