@@ -307,6 +307,16 @@ def test_rejects_infeasible_lag():
         Kp(PATH_CFG.replace(kp_border=2))
 
 
+def test_strict_extremum_without_tiebreak():
+    """``extremum_tiebreak = 0`` (the paper's test: greater than all 26 neighbours): on a stack quantised
+    to plateaus the strict and the tie-broken test keep different points (34 and 39 here); the RTL follows
+    the strict one exactly."""
+    d = (rough_stack(ROUGH_SEEDS[0]) // 4) * 4
+    cfg = PATH_CFG.replace(extremum_tiebreak=False)
+    assert len(detect([d], cfg)[0]) != len(detect([d], PATH_CFG)[0])
+    check_frame(cfg, [d])
+
+
 def test_other_parameters():
     """Everything derived from cfg: a 2-row window (8-row buffers, lag 4), 5 moves, Q.10 offsets, other
     thresholds; with random back-pressure on the feature stream."""

@@ -247,6 +247,7 @@ def test_one_word_frame_max_level_and_widths():
     the status readout expects (level up to the depth, a 16-bit drop count by default)."""
     dut = KpFifo(DEFAULT, 127)
     assert len(dut.monitor.level) == 7 and len(dut.monitor.max_level) == 7 and len(dut.monitor.dropped) == 16
+    assert len(KpFifo(DEFAULT, 5, count_bits=6).monitor.dropped) == 6
     mon, got = _burst(dut, [word(5, 1)], reads=True)
     assert len(got) == 1 and mon["max_level"] == 1 and mon["level"] == 0 and mon["written"] == 1, mon
 
