@@ -454,6 +454,15 @@ def test_dog_block_two_octaves_back_to_back_stalls():
     assert_golden(cfg, b, per[1])
 
 
+def test_dog_block_one_octave_orimag_from_g0():
+    """One octave (no decimator) with OriMag fed from G0 (the Fig. 2 variant): legal, and exact."""
+    cfg = DEFAULT.replace(width=21, height=17, octaves=1, fifo_depths=(127,), orimag_scale=0)
+    img = make_image(0, 5, 21, 17)
+    dut, per, cycles = run_dog(cfg, [img])
+    assert_golden(cfg, img, per[0])
+    assert cycles == dut.frame_done_cycles
+
+
 @pytest.mark.parametrize("w,h", [(7, 5), (8, 6), (9, 9)])
 def test_decimator(w, h):
     """Even x and even y kept, markers of the ceil(w/2) x ceil(h/2) frame; three frames back to back."""

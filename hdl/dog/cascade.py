@@ -212,7 +212,7 @@ class DoGBlock(wiring.Component):
                                  f"larger image or fewer octaves")
             for s, k in enumerate(cfg.kernels[o]):
                 try:
-                    check_kernel(k, getattr(cfg, "coef_max", 255))
+                    check_kernel(k, cfg.coef_max)
                 except ValueError as e:
                     raise ValueError(f"octave {o} scale {s}: {e}") from None
         self.frame_cycles = frame_cycles(cfg)
