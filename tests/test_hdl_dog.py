@@ -484,6 +484,9 @@ def test_dog_block_structure():
     from amaranth.back import verilog
     dut = DoGBlock(DEFAULT)
     assert sum(len(f) for f in dut.filters) == 18
+    # the figures the module documents: 96 coefficient multipliers, 496,080 memory bits (the Yosys
+    # estimate's RAM bits of the DoG block), a one-bit busy
+    assert dut.multipliers == 96 and dut.memory_bits == 496_080 and len(dut.busy) == 1
     text = verilog.convert(dut, name="dog_block")
     for o in range(3):
         for s in range(6):

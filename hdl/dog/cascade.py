@@ -22,13 +22,13 @@ Bit-exact with ``golden.dog.pyramid``. Per octave ``o`` (``cfg.octave_size(o)``)
   (s >= 1) widens its first 3 line buffers by ``8 + f + dog_bits*(s-1)`` sideband bits: exactly
   the storage that aligning the scales needs (a 3-row delay of everything that must meet at the
   cascade's end).
-* Memory at the default 320x240, 3 octaves, 5-bit DoG with ``f = 1``: 97 line buffers (6 per
-  filter, fewer for the kernels with zero end taps, see ``hdl.dog.gauss``), 145 920 bits of Gaussian
-  rows + 159 600 bits of sideband = 305 520 bits (:attr:`DoGBlock.memory_bits`; 131 M4K + 34 M512
-  by ``synth.estimate``). Coefficient multipliers: 96 (:attr:`DoGBlock.multipliers`; 6 or 4
-  per filter, the kernels with an inner tap of 1 or 0 need fewer), plus 2 normalisation multipliers
-  per filter. Whole block by ``synth.estimate`` (Cyclone V proxy): 9196 ALUTs, 10791 registers,
-  60 18x18-multiplier equivalents.
+* Memory at the default 320x240 (12-bit rows, 15-bit fine values, signed 9-bit DoG): 97 line buffers
+  (6 per filter, fewer for the kernels with zero end taps, see ``hdl.dog.gauss``), 496 080 bits in all
+  (:attr:`DoGBlock.memory_bits`; 188 M4K + 51 M512 by ``synth.estimate``; 297 120 with the paper's
+  arithmetic). Coefficient multipliers: 96 (:attr:`DoGBlock.multipliers`; 6 or 4 per filter, the
+  kernels with an inner tap of 1 or 0 need fewer), plus 2 normalisation multipliers per filter. Whole
+  block by ``synth.estimate`` (Cyclone V proxy): 12 065 ALUTs, 14 431 registers, 102 18x18-multiplier
+  equivalents (8 047 / 10 170 / 60 with the paper's arithmetic).
 * DoG (eq. 3, Fig. 5): unsigned mode keeps ``clip(D, 0, 2**dog_bits - 1)`` (negative differences
   dropped), signed mode clips to the signed ``dog_bits`` range, as ``golden.dog.dog``.
 * A Gaussian image that feeds more than one consumer (the next filter, the ``gauss`` port for
