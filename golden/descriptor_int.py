@@ -109,7 +109,7 @@ from fractions import Fraction
 import numpy as np
 
 from .config import SiftConfig
-from .descriptor import DEFAULT_PARAMS, DescriptorParams
+from .descriptor_params import DEFAULT_PARAMS, DescriptorParams
 
 __all__ = ["STEP_FRAC", "ANGLE_BITS", "TRIG_FRAC", "TRIG_INDEX_BITS", "POS_FRAC", "BIL_FRAC", "GAUSS_FRAC",
            "W_FRAC", "OFF_FRAC", "ORI_FRAC", "HIST_BITS", "RECIP_BITS", "CLAMP_FRAC",
