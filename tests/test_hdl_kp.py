@@ -63,13 +63,14 @@ STATUS = ("words_border", "words_noncand", "words_quick", "words_cand", "cycles_
           "cand_cycles_min", "cand_cycles_max", "check_cycles_min", "check_cycles_max")
 
 
-def run_kp(cfg, words, n_expected, stall=0.0, seed=0, extra_cycles=40):
+def run_kp(cfg, words, n_expected, stall=0.0, seed=0, extra_cycles=40, hold=0):
     """Feed ``words`` into a Kp and record every feature until it is idle; exactly ``n_expected`` must come.
+    ``hold``: the sink refuses the first feature for that many cycles once it is offered.
 
     Returns ``(features (sorted), status dict, cycles)``.
     """
     dut = Kp(cfg)
-    limit = 20 * len(words) + 300 * n_expected + 10_000
+    limit = 20 * len(words) + 300 * n_expected + 10_000 + hold
     sim = Simulator(dut)
     sim.add_clock(1e-8)
     rng = random.Random(seed)
@@ -89,8 +90,11 @@ def run_kp(cfg, words, n_expected, stall=0.0, seed=0, extra_cycles=40):
         # ``extra_cycles``: a feature beyond golden's shows up in ``got`` (and fails the count check).
         t0 = time.perf_counter()
         quiet = 0
+        held = 0
         while quiet < extra_cycles:
             ready = 0 if (stall and rng.random() < stall) else 1
+            if held < hold and (held or ctx.get(dut.o.valid)):
+                ready, held = 0, held + 1
             ctx.set(dut.o.ready, ready)
             _, _, valid, payload, busy, ivalid = await ctx.tick().sample(dut.o.valid, dut.o.payload, dut.busy,
                                                                           dut.i.valid)
@@ -315,6 +319,16 @@ def test_strict_extremum_without_tiebreak():
     cfg = PATH_CFG.replace(extremum_tiebreak=False)
     assert len(detect([d], cfg)[0]) != len(detect([d], PATH_CFG)[0])
     check_frame(cfg, [d])
+
+
+def test_cycle_counters_saturate():
+    """The first feature refused for 70,000 cycles: the word and the check in progress wait that long,
+    and their cycle statistics stop at 65,535 (16-bit, saturating) instead of wrapping."""
+    d = rough_stack(ROUGH_SEEDS[0])
+    gold, _ = detect([d], PATH_CFG)
+    got, st, _ = run_kp(PATH_CFG, dog_words(d, 0), len(gold), hold=70_000)
+    assert np.array_equal(got, sort_golden(gold))
+    assert st["cand_cycles_max"] == 0xFFFF and st["check_cycles_max"] == 0xFFFF, st
 
 
 def test_other_parameters():
