@@ -133,13 +133,16 @@ def load_frames(paths, width: int, height: int, max_frames: int | None = None):
     return frames, notes
 
 
-def _jsonable(o):
+def jsonable(o):
+    """``json`` ``default=``: numpy scalars and arrays, sets and paths as JSON values."""
     if isinstance(o, np.integer):
         return int(o)
     if isinstance(o, np.floating):
         return float(o)
     if isinstance(o, np.ndarray):
         return o.tolist()
+    if isinstance(o, (tuple, set)):
+        return list(o)
     if isinstance(o, pathlib.Path):
         return str(o)
     raise TypeError(f"not JSON serialisable: {type(o)}")
@@ -148,5 +151,5 @@ def _jsonable(o):
 def write_json(path, obj) -> None:
     with atomic_output(path) as tmp:
         with open(tmp, "w") as f:
-            json.dump(obj, f, indent=1, default=_jsonable)
+            json.dump(obj, f, indent=1, default=jsonable)
             f.write("\n")

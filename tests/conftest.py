@@ -33,3 +33,13 @@ def needs_verilator(fn=None):
         check()
         return fn(*args, **kwargs)
     return wrapper
+
+
+async def take_held_output(ctx, dut):
+    """Let the sink take the output waiting on ``dut.o`` (``ready`` for one cycle, then low again);
+    returns ``(o.valid, busy)`` one cycle later."""
+    ctx.set(dut.o.ready, 1)
+    await ctx.tick()
+    ctx.set(dut.o.ready, 0)
+    await ctx.tick()
+    return ctx.get(dut.o.valid), ctx.get(dut.busy)

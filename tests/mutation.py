@@ -4,7 +4,8 @@
 
 For each block (default: all of :data:`BLOCKS`) a copy of the project is made in ``DIR/BLOCK`` whose
 ``[tool.mutmut]`` mutates only that block's files and runs only that block's RTL-vs-golden tests under
-pysim (``pytest -x``: a mutant is killed by its first failing test); then ``mutmut run`` and
+pysim (``pytest -x``: a mutant is killed by its first failing test; every other setting is the root
+``[tool.mutmut]``'s); then ``mutmut run`` and
 ``mutmut results --all true``. ``DIR/summary.json`` and the printed table give, per block, the mutants
 killed, timed out (the test hung: also a detection), survived, and without a covering test. Survivors
 are listed in ``DIR/BLOCK/survivors.txt`` with their diffs (``mutmut show``) for the README's review.
@@ -24,6 +25,7 @@ import shutil
 import subprocess
 import sys
 import time
+import tomllib
 from collections import Counter
 from pathlib import Path
 
@@ -44,15 +46,10 @@ BLOCKS = {
 COPY = ["golden", "hdl", "sim", "synth", "tests", "pyproject.toml", "README.md"]
 
 
-def _config(files, selection) -> str:
-    q = lambda xs: "[" + ", ".join(json.dumps(x) for x in xs) + "]"   # noqa: E731
-    return ("[tool.mutmut]\n"
-            'source_paths = ["hdl"]\n'
-            f"only_mutate = {q(files)}\n"
-            'also_copy = ["golden", "sim", "synth"]\n'
-            f"pytest_add_cli_args_test_selection = {q(selection)}\n"
-            'pytest_add_cli_args = ["-n", "0", "-p", "no:cacheprovider", "-p", "no:warnings"]\n'
-            'disable_mutation_types = ["string.lower", "string.upper", "string.wrap", "string.method.swap"]\n')
+def _config(root: dict, files, selection) -> str:
+    """The root ``[tool.mutmut]`` with this block's files and tests (everything else as there)."""
+    cfg = {**root, "only_mutate": list(files), "pytest_add_cli_args_test_selection": list(selection)}
+    return "[tool.mutmut]\n" + "".join(f"{k} = {json.dumps(v)}\n" for k, v in cfg.items())
 
 
 def prepare(block: str, out: Path) -> Path:
@@ -67,10 +64,11 @@ def prepare(block: str, out: Path) -> Path:
         else:
             shutil.copy2(src, d / name)
     text = (d / "pyproject.toml").read_text()
+    root = tomllib.loads(text)["tool"]["mutmut"]
     start = text.index("\n[tool.mutmut]\n") + 1
     nxt = text.find("\n[", start + 1)
     rest = "" if nxt < 0 else text[nxt:]
-    (d / "pyproject.toml").write_text(text[:start] + _config(files, selection) + rest)
+    (d / "pyproject.toml").write_text(text[:start] + _config(root, files, selection) + rest)
     return d
 
 

@@ -15,7 +15,7 @@ from golden.orimag import cordic
 from hdl.orimag.cordic import Cordic
 from sim.backends.pysim import run_streams
 
-from .conftest import needs_verilator
+from .conftest import needs_verilator, take_held_output
 
 
 def run_cordic(pairs, cfg=DEFAULT, runner=run_streams, **kw):
@@ -250,11 +250,7 @@ def test_result_waits_in_its_register_while_the_sink_is_not_ready():
             await ctx.tick()
         trace["valid"], trace["busy"] = valid_at, busy
         trace["payload"] = (ctx.get(dut.o.payload.mag), ctx.get(dut.o.payload.ori))
-        ctx.set(dut.o.ready, 1)
-        await ctx.tick()
-        ctx.set(dut.o.ready, 0)
-        await ctx.tick()
-        trace["after"] = (ctx.get(dut.o.valid), ctx.get(dut.busy))
+        trace["after"] = await take_held_output(ctx, dut)
 
     sim.add_testbench(tb)
     sim.run()

@@ -19,7 +19,7 @@ from hdl.dog.gauss import GaussianFilter
 from sim.backends.pysim import run_streams
 from sim.frames import frame_payloads, payloads_to_image
 
-from .conftest import photo
+from .conftest import photo, take_held_output
 from .strategies import frames
 
 W, H = 48, 32                      # smallest even size whose third octave (12x8) still fits a 7x7 kernel
@@ -223,11 +223,7 @@ def test_filter_busy_while_its_last_output_waits():
         for _ in range(5):
             await ctx.tick()
         seen["waiting"] = (ctx.get(dut.o.valid), ctx.get(dut.busy))
-        ctx.set(dut.o.ready, 1)
-        await ctx.tick()
-        ctx.set(dut.o.ready, 0)
-        await ctx.tick()
-        seen["after"] = (ctx.get(dut.o.valid), ctx.get(dut.busy))
+        seen["after"] = await take_held_output(ctx, dut)
 
     sim.add_testbench(src)
     sim.add_testbench(sink)

@@ -76,7 +76,7 @@ import numpy as np
 from golden.config import DEFAULT, PRESETS, ConfigError, SiftConfig
 from golden.match import MATCH_RATIO
 
-from ..io import DATA, PHOTOS, UserError, check_writable
+from ..io import DATA, PHOTOS, UserError, check_writable, jsonable
 
 __all__ = ["MEASUREMENTS", "VERSIONS", "SPACES", "Space", "Point", "space_names", "read_space", "parse_space",
            "load_space", "explore", "pareto_front", "fps_at_clocks", "clocks_needed", "throughput",
@@ -109,21 +109,7 @@ TOP_KEYS = {"name", "description", "measure", "references", "objective", "base",
 # ------------------------------------------------------------------------------------------ hashing
 def canonical_json(obj) -> str:
     """Sorted keys, no spaces, numpy scalars as Python numbers: the one text of a JSON object."""
-    return json.dumps(obj, sort_keys=True, separators=(",", ":"), default=_jsonable, allow_nan=False)
-
-
-def _jsonable(o):
-    if isinstance(o, np.integer):
-        return int(o)
-    if isinstance(o, np.floating):
-        return float(o)
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, (tuple, set)):
-        return list(o)
-    if isinstance(o, pathlib.Path):
-        return str(o)
-    raise TypeError(f"not JSON serialisable: {type(o)}")
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), default=jsonable, allow_nan=False)
 
 
 def _sha(obj) -> str:
