@@ -198,6 +198,14 @@ class SiftConfig:
     #: CORDIC modules for octave 0 and for the octaves 1.. they share (with one octave, only the first counts)
     cordic_units: tuple = (1, 1)
     kp_cores: int = 1               #: 1: one Kp for every octave (the paper); 2: octave 0 alone + the rest
+    # --- the on-chip descriptor engine (hdl/descriptor, README "Descriptors in hardware") ---
+    #: OriMag rows kept per octave (a power of two): the engine's sliding window, at least the
+    #: rows one region spans (2 pad + 1, 41 at the default) plus the guard and the features' wait
+    desc_window_rows: int = 64
+    #: A feature starts only if its oldest row will survive this many more rows of OriMag output
+    #: (longer than one feature's processing); otherwise it is dropped as late (counted)
+    desc_guard_rows: int = 4
+    desc_queue_depth: int = 128     #: features waiting for their rows, per octave (full: drop, counted)
 
     def __post_init__(self):
         def need(cond, msg):
@@ -271,6 +279,14 @@ class SiftConfig:
              f"got {self.cordic_units!r}")
         need(self.kp_cores in (1, 2) and self.kp_cores <= self.octaves,
              f"kp_cores must be 1 or 2 (and at most the octaves), got {self.kp_cores!r}")
+        r = self.desc_window_rows
+        need(isinstance(r, (int, np.integer)) and not isinstance(r, bool) and r >= 4 and r & (r - 1) == 0,
+             f"desc_window_rows must be a power of two >= 4, got {r!r}")
+        for name in ("desc_guard_rows", "desc_queue_depth"):
+            v = getattr(self, name)
+            need(isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= (name == "desc_queue_depth"),
+                 f"{name} must be an integer >= {int(name == 'desc_queue_depth')}, got {v!r}")
+        need(self.desc_guard_rows < r, f"desc_guard_rows ({self.desc_guard_rows}) must be below desc_window_rows ({r})")
         # Kernels last: the message names the sigma a 7-tap kernel cannot hold.
         for o in range(self.octaves):
             for s, sig in enumerate(self.increments[o]):

@@ -113,6 +113,32 @@ def fifo_monitor_layout(depth: int, count_bits: int = 16) -> data.StructLayout:
                               "dropped": count_bits, "frames": 16, "written": 24})
 
 
+def descriptor_layout(cfg) -> data.StructLayout:
+    """One word of the descriptor engine's output (:class:`hdl.descriptor.DescriptorEngine`): one byte of
+    one descriptor with its feature (:func:`tagged_feature_layout`'s fields), its orientation ``theta``
+    (16-bit binary angle, a full turn = 2**16) and the markers of the 128 bytes (``first``, ``last``)."""
+    from amaranth.hdl import unsigned
+    return data.StructLayout({"feature": feature_layout(cfg), "frame": unsigned(FRAME_BITS),
+                              "theta": unsigned(16), "byte": unsigned(8), "first": 1, "last": 1})
+
+
+def desc_status_layout(cfg) -> data.StructLayout:
+    """The descriptor engine's monitors: features accepted into its queues, descriptors emitted,
+    features dropped because their octave's queue was full (``dropped_full``, sticky ``overflow``) or
+    because their rows had left the window before they could start or finish (``dropped_late``, sticky
+    ``late``), the deepest each queue has been (``queue_max``), the cycles the engine worked and the
+    fewest / most cycles one feature took (all its descriptors), all counters saturating."""
+    from amaranth.hdl import unsigned
+    q = unsigned(max(1, cfg.desc_queue_depth.bit_length()))
+    return data.StructLayout({"features": 24, "descriptors": 24, "dropped_full": 16, "dropped_late": 16,
+                              "overflow": 1, "late": 1, "queue_max": data.ArrayLayout(q, cfg.octaves),
+                              "work_cycles": 32, "feature_cycles_min": 16, "feature_cycles_max": 16})
+
+
+#: Init values of a :func:`desc_status_layout` member.
+DESC_STATUS_INIT = {"feature_cycles_min": 0xFFFF}
+
+
 def camera_signature():
     """A camera's pixel bus: ``valid`` and a :func:`pixel_layout` payload, and no ``ready`` (a sensor
     cannot wait; :class:`hdl.camera.CameraInput`)."""
@@ -128,5 +154,6 @@ def camera_monitor_layout() -> data.StructLayout:
     return data.StructLayout({"overrun": 1, "lost": 24, "lost_frame": 20, "frames": 16, "frames_in": 16})
 
 
+__all__ += ["descriptor_layout", "desc_status_layout", "DESC_STATUS_INIT"]
 __all__ += ["feature_layout", "feature_stream", "tagged_feature_layout", "FRAME_BITS", "kp_stats_layout", "KP_STATS_INIT", "fifo_monitor_layout",
             "camera_signature", "camera_monitor_layout"]
