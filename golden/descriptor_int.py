@@ -114,7 +114,7 @@ from .descriptor_params import DEFAULT_PARAMS, DescriptorParams
 __all__ = ["STEP_FRAC", "ANGLE_BITS", "TRIG_FRAC", "TRIG_INDEX_BITS", "POS_FRAC", "BIL_FRAC", "GAUSS_FRAC",
            "W_FRAC", "OFF_FRAC", "ORI_FRAC", "HIST_BITS", "RECIP_BITS", "CLAMP_FRAC",
            "isqrt", "udiv", "udiv_restoring", "bit_length", "round_sqrt_byte", "bilinear", "angle_to_rad", "tables",
-           "dominant_orientation", "orientations", "histograms", "normalise", "describe", "descriptors"]
+           "dominant_orientation", "orientations", "histograms", "normalise", "describe", "descriptors", "descriptor_records"]
 
 STEP_FRAC = 14        #: region step s, unsigned Q.14 octave pixels per grid unit
 ANGLE_BITS = 16       #: angles: binary angle, 2**16 per turn
@@ -629,3 +629,21 @@ def descriptors(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFAU
     idx, theta = orientations(orimag, feats, cfg, params, images)
     _, desc = describe(orimag, np.asarray(feats)[idx], cfg, params, theta=theta, _images_=images)
     return idx, angle_to_rad(theta), desc
+
+
+def descriptor_records(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFAULT_PARAMS) -> np.ndarray:
+    """What the hardware engine emits for ``feats``: one :data:`golden.features.DESCRIPTOR_DTYPE` record per
+    orientation (the feature's fields, the 16-bit ``theta``, the 128 bytes), in
+    :func:`golden.features.sort_descriptors` order. Only 128-byte layouts (4 x 4 x 8)."""
+    from .features import DESCRIPTOR_DTYPE, sort_descriptors
+    feats = np.asarray(feats)
+    t = tables(cfg, params)
+    images = _images(orimag, t)
+    idx, theta = orientations(orimag, feats, cfg, params, images)
+    _, desc = describe(orimag, feats[idx], cfg, params, theta=theta, _images_=images)
+    out = np.zeros(len(idx), DESCRIPTOR_DTYPE)
+    for k in feats.dtype.names:
+        out[k] = feats[k][idx]
+    out["theta"] = theta
+    out["desc"] = desc
+    return sort_descriptors(out)

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-__all__ = ["FEATURE_DTYPE", "empty_features", "feature_positions"]
+__all__ = ["FEATURE_DTYPE", "DESCRIPTOR_DTYPE", "empty_features", "feature_positions", "sort_descriptors"]
 
 #: One feature. Integer fields are exactly what the RTL emits; ``*_q`` are signed fixed point with
 #: ``kp_frac_bits`` (8) fraction bits. Order of a feature list: sorted by (octave, y, x, scale).
@@ -17,6 +17,18 @@ FEATURE_DTYPE = np.dtype([
     ("contrast", np.int32),   # xi of eq. 5, Q.8 DoG units
     ("moves", np.int16),      # corrections performed (0..max_moves)
 ])
+
+
+#: One descriptor of the hardware engine (:mod:`hdl.descriptor`) and of its specification
+#: (:func:`golden.descriptor_int.descriptor_records`): the feature, its orientation ``theta`` (16-bit binary
+#: angle, a turn = 2**16) and the 128 bytes. A feature with several orientations has several records.
+DESCRIPTOR_DTYPE = np.dtype(FEATURE_DTYPE.descr + [("theta", np.int32), ("desc", np.uint8, (128,))])
+
+
+def sort_descriptors(d: np.ndarray) -> np.ndarray:
+    """``d`` in the canonical order: by feature (octave, y, x, scale, offsets) then ``theta``."""
+    keys = [d[k] for k in ("theta", "off_s", "off_y", "off_x", "scale", "x", "y", "octave")]
+    return d[np.lexsort(keys)] if len(d) else d
 
 
 def empty_features(n: int = 0) -> np.ndarray:

@@ -43,7 +43,9 @@ from .cdc import AsyncStream, StatusSnapshot
 from .dog import DoGBlock
 from .kp import KpBlock
 from .layouts import KP_STATS_INIT, camera_monitor_layout, camera_signature, fifo_monitor_layout, \
-    kp_stats_layout, orimag_layout, pixel_layout, tagged_feature_layout
+    kp_stats_layout, orimag_layout, pixel_layout, tagged_feature_layout, descriptor_layout, desc_status_layout, \
+    DESC_STATUS_INIT
+from .descriptor import DescriptorEngine
 from .orimag import OriMag
 
 __all__ = ["SiftTop", "port_domains", "DOMAINS"]
@@ -55,22 +57,34 @@ DOMAINS = ("pixel", "kp", "orimag")
 def port_domains(cfg) -> dict:
     """Clock domain of every port of :class:`SiftTop` (for the simulation backends)."""
     d = {"camera": "pixel", "features": "kp", "camera_status": "pixel", "fifo": "pixel", "kp_stats": "pixel",
-         "busy_pixel": "pixel", "busy_kp": "kp", "busy_orimag": "orimag"}
+         "busy_pixel": "pixel", "busy_kp": "kp", "busy_orimag": "orimag",
+         "descriptors": "orimag", "desc_status": "orimag"}
     for o in range(cfg.octaves):
         d[f"orimag__{o}"] = "orimag"
     return d
 
 
 class SiftTop(wiring.Component):
-    """The whole detector (see the module docstring)."""
+    """The whole detector (see the module docstring); ``descriptors=True`` adds the on-chip descriptor
+    engine (:class:`hdl.descriptor.DescriptorEngine`, ``params`` its
+    :class:`~golden.descriptor_params.DescriptorParams`)."""
 
-    def __init__(self, cfg: SiftConfig):
+    def __init__(self, cfg: SiftConfig, *, descriptors: bool = False, params=None):
         self.cfg = cfg
+        self.with_descriptors = descriptors
+        if descriptors:
+            from golden.descriptor_params import DEFAULT_PARAMS
+
+            from .descriptor import check_params
+            self.params = DEFAULT_PARAMS if params is None else params
+            check_params(cfg, self.params)
         self.gx_depths = cfg.orimag_fifo_depths
         self.cores = len(cfg.kp_groups)
         #: What the emitted Verilog depends on besides the hdl/ sources (a cache key for the simulators).
         self.cache_token = repr(sorted(cfg.summary().items()))
-        super().__init__({
+        if descriptors:
+            self.cache_token += repr(self.params)
+        members = {
             "camera": In(camera_signature()),
             "orimag": Out(stream.Signature(orimag_layout(cfg))).array(cfg.octaves),
             "features": Out(stream.Signature(tagged_feature_layout(cfg))),
@@ -80,7 +94,11 @@ class SiftTop(wiring.Component):
             "busy_pixel": Out(1),
             "busy_kp": Out(1),
             "busy_orimag": Out(1),
-        })
+        }
+        if descriptors:
+            members["descriptors"] = Out(stream.Signature(descriptor_layout(cfg)))
+            members["desc_status"] = Out(desc_status_layout(cfg), init=DESC_STATUS_INIT)
+        super().__init__(members)
 
     def elaborate(self, platform):
         cfg = self.cfg
@@ -98,6 +116,7 @@ class SiftTop(wiring.Component):
         wiring.connect(m, cam.o, dog.i)
         busy_pixel = [cam.o.valid, dog.busy]
         busy_orimag = [orimag.busy]
+        busy_kp_extra = []
         for o in range(cfg.octaves):
             # pixel -> orimag: the Gaussian image of octave o for OriMag.
             m.submodules[f"gx_fifo{o}"] = gx = AsyncStream(pixel_layout(), self.gx_depths[o],
@@ -108,14 +127,32 @@ class SiftTop(wiring.Component):
             wiring.connect(m, dog.dog[o], kpb.i[o])
             busy_pixel += [gx.w_level != 0, kpb.fifo[o].level != 0]
             busy_orimag += [gx.r_level != 0, self.orimag[o].valid]
-        wiring.connect(m, kpb.o, wiring.flipped(self.features))
+        if self.with_descriptors:
+            # The engine (orimag domain) taps OriMag's outputs (it is always ready) and takes every feature
+            # through a kp -> orimag FIFO; ``features`` is then a copy of what enters that FIFO (its ready
+            # is not used: the engine decides).
+            m.submodules.descriptor = eng = DomainRenamer("orimag")(DescriptorEngine(cfg, self.params))
+            m.submodules.feature_cdc = fc = AsyncStream(tagged_feature_layout(cfg), 16, w_domain="kp",
+                                                        r_domain="orimag")
+            wiring.connect(m, kpb.o, fc.i)
+            wiring.connect(m, fc.o, eng.features)
+            m.d.comb += [self.features.valid.eq(kpb.o.valid & fc.i.ready), self.features.p.eq(kpb.o.p)]
+            for o in range(cfg.octaves):
+                m.d.comb += [eng.orimag[o].valid.eq(self.orimag[o].valid & self.orimag[o].ready),
+                             eng.orimag[o].p.eq(self.orimag[o].p)]
+            wiring.connect(m, eng.o, wiring.flipped(self.descriptors))
+            m.d.comb += self.desc_status.eq(eng.status)
+            busy_orimag += [eng.busy, fc.r_level != 0]
+            busy_kp_extra.append(fc.w_level != 0)
+        else:
+            wiring.connect(m, kpb.o, wiring.flipped(self.features))
         m.d.comb += [
             self.camera_status.eq(cam.monitor),
             self.fifo.eq(kpb.fifo),
             snap.i.eq(kpb.stats),
             self.kp_stats.eq(snap.o),
             self.busy_pixel.eq(Cat(*busy_pixel).any()),
-            self.busy_kp.eq(kpb.busy | self.features.valid),
+            self.busy_kp.eq(Cat(kpb.busy, self.features.valid, *busy_kp_extra).any()),
             self.busy_orimag.eq(Cat(*busy_orimag).any()),
         ]
         return m

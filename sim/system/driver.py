@@ -61,6 +61,11 @@ class SystemRun:
     build_s: float | None
     stop_reason: str
     frame_cycles: float = 0.0  # pixel-domain cycles per frame, measured between frames' last pixels
+    #: with ``descriptors=True``: per frame the engine's DESCRIPTOR_DTYPE records (sort_descriptors order)
+    descriptors: list | None = None
+    desc_status: dict | None = None   # the engine's monitors at the end of the run
+    desc_cycles: dict | None = None   # orimag-domain cycles per descriptor (min / mean / max), measured
+    params: object = None              # the descriptor parameters of the engine
 
     @property
     def fps(self) -> float:
@@ -104,14 +109,15 @@ def _last_per_index(index, values, n, final=None):
 
 def run_frames(frames, cfg: SiftConfig, *, backend: str = "verilator", vcd: str | None = None,
                monitor_every: int | None = None, max_cycles: int | None = None, reset=None,
-               times=None) -> SystemRun:
+               times=None, descriptors: bool = False, params=None) -> SystemRun:
     """Simulate ``frames`` (list of (H, W) uint8) from the camera; see the module docstring.
 
     ``reset``: ``(first, end)`` pixel-clock edges during which the top level's asynchronous reset is held
     (through :class:`hdl.clocking.ClockedTop`'s reset synchronisers); everything the design produced
     before it ends is then dropped from the results (the frames it spans are reported as lost).
     ``times``: the camera's pixel times instead of the sensor timing's (:func:`sim.system.camera.camera_times`),
-    e.g. a frame streamed without blanking to force overruns."""
+    e.g. a frame streamed without blanking to force overruns. ``descriptors``: with the on-chip descriptor
+    engine (``params``: its DescriptorParams), whose records come back in ``SystemRun.descriptors``."""
     from amaranth.lib import data
 
     from golden.dog import cut_frame
@@ -125,19 +131,23 @@ def run_frames(frames, cfg: SiftConfig, *, backend: str = "verilator", vcd: str 
 
     frames = [np.asarray(f, dtype=np.uint8) for f in frames]
     n = len(frames)
-    top = SiftTop(cfg)
+    top = SiftTop(cfg, descriptors=descriptors, params=params)
     dut = top if reset is None else ClockedTop(top, DOMAINS)
     words, cam_times = stimulus(frames, cfg)
     times = cam_times if times is None else np.asarray(times, dtype=np.int64)
     sizes = [cfg.octave_size(o) for o in range(cfg.octaves)]
     outputs = {f"orimag__{o}": None for o in range(cfg.octaves)}
     outputs["features"] = None
+    monitors = ["camera_status", "fifo", "kp_stats"]
+    if descriptors:
+        outputs["descriptors"] = None
+        monitors.append("desc_status")
     every = monitor_every or 4
     if max_cycles is None:
         # the camera's frames plus three frame times to drain, in edges of the fastest clock
         max_cycles = int((n + 3) * max(cfg.clocks.values()) / cfg.frame_rate) + 100_000
     res = simulate(dut, {"camera": words}, outputs, clocks=cfg.clocks, port_domains=port_domains(cfg),
-                   backend=backend, monitors=["camera_status", "fifo", "kp_stats"], monitor_every=every,
+                   backend=backend, monitors=monitors, monitor_every=every,
                    busy=["busy_pixel", "busy_kp", "busy_orimag"], quiet_cycles=QUIET_CYCLES, vcd=vcd,
                    max_cycles=max_cycles, timed={"camera": times},
                    pulses=None if reset is None else {"rst": ("pixel", reset[0], reset[1])})
@@ -224,15 +234,19 @@ def run_frames(frames, cfg: SiftConfig, *, backend: str = "verilator", vcd: str 
         return (v >> f.offset) & ((1 << f.width) - 1)
 
     kp_frames = [[k for k in dog_frames[o] if kp_words[k][o] > 0] for o in range(cfg.octaves)]
-    wraps, frame_of = {}, []
-    for v in raw:
-        o, tag = field(v, fl["octave"]), field(v, lay["frame"])
-        w_, last = wraps.get(o, (0, -1))
-        w_ += tag < last
-        wraps[o] = (w_, tag)
-        j = w_ * 256 + tag
-        frame_of.append(kp_frames[o][j] if j < len(kp_frames[o]) else -1)
-    frame_of = np.array(frame_of, dtype=np.int64)
+
+    def frames_of(octs, tags):
+        """Camera frame of each feature from its octave and Kp's frame tag (which wraps at 256)."""
+        wraps, out = {}, []
+        for o, tag in zip(octs, tags):
+            w_, last = wraps.get(o, (0, -1))
+            w_ += tag < last
+            wraps[o] = (w_, tag)
+            j = w_ * 256 + tag
+            out.append(kp_frames[o][j] if j < len(kp_frames[o]) else -1)
+        return np.array(out, dtype=np.int64)
+
+    frame_of = frames_of([field(v, fl["octave"]) for v in raw], [field(v, lay["frame"]) for v in raw])
     cols = {}
     for fname in FEATURE_FIELDS:
         f = fl[fname]
@@ -253,6 +267,9 @@ def run_frames(frames, cfg: SiftConfig, *, backend: str = "verilator", vcd: str 
         frame_cycles = (ends[-1] - ends[0]) * every / (len(ends) - 1)
     else:
         frame_cycles = float(cfg.frame_clocks)
+    desc = dstat = dcyc = None
+    if descriptors:
+        desc, dstat, dcyc = _descriptors(res, top, cfg, t_after["orimag"], frames_of, n)
     trace_levels = np.stack([fcol[(o, "level")] for o in range(cfg.octaves)])
     t_s = (np.flatnonzero(ok) + 1) * every / cfg.clocks["pixel"]
     return SystemRun(
@@ -264,7 +281,63 @@ def run_frames(frames, cfg: SiftConfig, *, backend: str = "verilator", vcd: str 
         fifo_dropped=[int(ffin[o]["dropped"]) for o in range(cfg.octaves)],
         fifo_trace={"t_s": t_s, "level": trace_levels, "frames_in": fin_idx},
         cycles=dict(res.cycles), kp_status=kp_status, wall_s=res.wall_s, sim_s=res.sim_s,
-        build_s=res.build_s, stop_reason=res.stop_reason, frame_cycles=float(frame_cycles))
+        build_s=res.build_s, stop_reason=res.stop_reason, frame_cycles=float(frame_cycles),
+        descriptors=desc, desc_status=dstat, desc_cycles=dcyc, params=top.params if descriptors else None)
+
+
+def _descriptors(res, top, cfg, t_after, frames_of, n):
+    """The engine's output words grouped into DESCRIPTOR_DTYPE records per camera frame, its status, and
+    the orimag-domain cycles between successive descriptors' last bytes while the engine was busy
+    (min / mean / max over the run; the mean also as work cycles per descriptor from the status)."""
+    from golden.features import DESCRIPTOR_DTYPE, sort_descriptors
+
+    from ..backends.plan import unpack
+
+    from hdl.layouts import descriptor_layout
+    shape = descriptor_layout(cfg)
+    keep = res.transfer_cycles["descriptors"] > t_after
+    words = [int(v) for v, ok in zip(res.outputs["descriptors"], keep) if ok]
+    cyc = np.asarray(res.transfer_cycles["descriptors"])[keep]
+    fl = shape["feature"].shape
+    def bits(v, f):
+        return (v >> f.offset) & ((1 << f.width) - 1)
+    recs, ends = [], []
+    cur = None
+    for v, c in zip(words, cyc):
+        if bits(v, shape["first"]):
+            cur = []
+        if cur is None:
+            continue
+        cur.append(bits(v, shape["byte"]))
+        if bits(v, shape["last"]):
+            if len(cur) == 128:
+                fv = bits(v, shape["feature"])
+                rec = {k: bits(fv, fl[k]) for k in FEATURE_FIELDS}
+                for k in ("off_x", "off_y", "off_s", "contrast"):
+                    rec[k] = int(_signed(np.array([rec[k]]), fl[k].width)[0])
+                recs.append((rec, bits(v, shape["frame"]), bits(v, shape["theta"]), cur))
+                ends.append(int(c))
+            cur = None
+    fo = frames_of([r[0]["octave"] for r in recs], [r[1] for r in recs])
+    out = []
+    for k in range(n):
+        sel = [r for r, f in zip(recs, fo) if f == k]
+        a = np.zeros(len(sel), DESCRIPTOR_DTYPE)
+        for i, (rec, _, th, b) in enumerate(sel):
+            for name, val in rec.items():
+                a[i][name] = val
+            a[i]["theta"] = th
+            a[i]["desc"] = b
+        out.append(sort_descriptors(a))
+    status = unpack(top.signature.members["desc_status"].shape, res.monitor_final["desc_status"])
+    status = {k: (list(v) if isinstance(v, list) else int(v)) for k, v in status.items()}
+    nd = max(1, status["descriptors"])
+    gaps = np.diff(np.asarray(ends)) if len(ends) > 1 else np.zeros(0)
+    cycles = {"work_per_descriptor": status["work_cycles"] / nd,
+              "min_between": int(gaps.min()) if len(gaps) else None,
+              "max_between": int(gaps.max()) if len(gaps) else None,
+              "feature_min": status["feature_cycles_min"], "feature_max": status["feature_cycles_max"]}
+    return out, status, cycles
 
 
 def _sum_stats(stats: list) -> dict:
@@ -305,6 +378,7 @@ def compare(run: SystemRun, golden: list) -> list[dict]:
     "intact": bool, "detail": str}``. A damaged frame is compared with golden's result for the part that
     arrived (:func:`golden_frames` with ``run``): its features, and the OriMag results received, which
     must be a prefix of golden's."""
+    from golden.descriptor_int import descriptor_records
     from golden.dog import cut_frame
     from golden.orimag import cut_pixels
 
@@ -327,8 +401,23 @@ def compare(run: SystemRun, golden: list) -> list[dict]:
             detail.append(f"features: RTL {len(run.features[k])} vs golden {len(g.features)}")
         if not om_ok:
             detail.append("OriMag images differ")
-        out.append({"features": bool(feat_ok), "orimag": bool(om_ok), "matches_golden": bool(feat_ok and om_ok),
-                    "intact": intact, "detail": "; ".join(detail)})
+        entry = {"features": bool(feat_ok), "orimag": bool(om_ok), "matches_golden": bool(feat_ok and om_ok),
+                 "intact": intact}
+        if run.descriptors is not None:
+            # golden.descriptor_int on golden's features and OriMag images (on a damaged frame: on the
+            # ones the hardware received)
+            src = (g.orimag, g.features) if intact else (run.orimag[k], run.features[k])
+            want = descriptor_records(src[0], src[1], cfg, run.params)
+            d_ok = np.array_equal(run.descriptors[k], want)
+            if not d_ok:
+                got = run.descriptors[k]
+                same = min(len(got), len(want))
+                bad = int(np.count_nonzero(np.any(got["desc"][:same] != want["desc"][:same], axis=1)))
+                detail.append(f"descriptors: RTL {len(got)} vs golden {len(want)} ({bad} of the first {same} differ)")
+            entry["descriptors"] = bool(d_ok)
+            entry["matches_golden"] = bool(entry["matches_golden"] and d_ok)
+        entry["detail"] = "; ".join(detail)
+        out.append(entry)
     return out
 
 
