@@ -205,7 +205,7 @@ class SiftConfig:
     #: A feature starts only if its oldest row will survive this many more rows of OriMag output
     #: (longer than one feature's processing); otherwise it is dropped as late (counted)
     desc_guard_rows: int = 4
-    desc_queue_depth: int = 128     #: features waiting for their rows, per octave (full: drop, counted)
+    desc_queue_depth: int = 256     #: features waiting for their rows, per octave (full: drop, counted)
 
     def __post_init__(self):
         def need(cond, msg):

@@ -646,4 +646,12 @@ def descriptor_records(orimag, feats, cfg: SiftConfig, params: DescriptorParams 
         out[k] = feats[k][idx]
     out["theta"] = theta
     out["desc"] = desc
+    # rank: 0 for the first n (the dominant peaks), then 1, 2, ... along each feature's extra peaks
+    rank = np.zeros(len(idx), np.int16)
+    extra = idx[len(feats):]
+    if len(extra):
+        starts = np.r_[0, np.flatnonzero(np.diff(extra)) + 1]
+        pos = np.arange(len(extra)) - np.repeat(starts, np.diff(np.r_[starts, len(extra)]))
+        rank[len(feats):] = pos + 1
+    out["rank"] = rank
     return sort_descriptors(out)

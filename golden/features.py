@@ -21,13 +21,14 @@ FEATURE_DTYPE = np.dtype([
 
 #: One descriptor of the hardware engine (:mod:`hdl.descriptor`) and of its specification
 #: (:func:`golden.descriptor_int.descriptor_records`): the feature, its orientation ``theta`` (16-bit binary
-#: angle, a turn = 2**16) and the 128 bytes. A feature with several orientations has several records.
-DESCRIPTOR_DTYPE = np.dtype(FEATURE_DTYPE.descr + [("theta", np.int32), ("desc", np.uint8, (128,))])
+#: angle, a turn = 2**16), its ``rank`` among the feature's orientations (0: the dominant one, then the
+#: extra peaks by increasing bin) and the 128 bytes. A feature with several orientations has several records.
+DESCRIPTOR_DTYPE = np.dtype(FEATURE_DTYPE.descr + [("theta", np.int32), ("rank", np.int16), ("desc", np.uint8, (128,))])
 
 
 def sort_descriptors(d: np.ndarray) -> np.ndarray:
-    """``d`` in the canonical order: by feature (octave, y, x, scale, offsets) then ``theta``."""
-    keys = [d[k] for k in ("theta", "off_s", "off_y", "off_x", "scale", "x", "y", "octave")]
+    """``d`` in the canonical order: by feature (octave, y, x, scale, offsets, contrast, moves) then ``rank``."""
+    keys = [d[k] for k in ("rank", "moves", "contrast", "off_s", "off_y", "off_x", "scale", "x", "y", "octave")]
     return d[np.lexsort(keys)] if len(d) else d
 
 

@@ -70,6 +70,13 @@ def check_params(cfg, params):
         raise ValueError("the descriptor engine samples the magnitude bilinearly (mag_interp='bilinear')")
     if params.subregions < 2 or params.desc_bins % 2 or params.region % 2:
         raise ValueError("the descriptor engine needs >= 2 sub-regions, an even region and an even bin count")
+    if params.subregions ** 2 * params.desc_bins != 128:
+        raise ValueError("the descriptor engine emits 128-byte descriptors (subregions**2 * desc_bins == 128)")
+    pad = gd.tables(cfg, params).pad
+    need = 2 * pad + 2 + cfg.desc_guard_rows
+    if cfg.desc_window_rows < need:
+        raise ValueError(f"desc_window_rows ({cfg.desc_window_rows}) must hold a region's {2 * pad + 1} rows, the "
+                         f"row being written and the {cfg.desc_guard_rows} guard rows: at least {need}")
 
 
 class DescriptorEngine(wiring.Component):

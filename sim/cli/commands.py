@@ -97,16 +97,33 @@ def cmd_match(args):
     a, _ = load_image(args.image_a, cfg.width, cfg.height)
     b, _ = load_image(args.image_b, cfg.width, cfg.height)
     params = descriptor_params_from_args(args)
-    fa, ia, _, da = _golden_frame(a, cfg, params)
-    fb, ib, _, db = _golden_frame(b, cfg, params)
+    if args.rtl:
+        # the simulated hardware: both images through SiftTop with the descriptor engine, in one run
+        if args.backend not in BACKEND_NAMES:
+            raise UserError(f"unknown backend {args.backend!r} (choose from {', '.join(BACKEND_NAMES)})")
+        _check_engine(cfg, params)
+        run = _run_system(args, cfg, [a, b], descriptors=True, params=params)
+        n_feats = [len(run.features[0]), len(run.features[1])]
+        (ra, rb) = run.descriptors[:2]
+        da, db = ra["desc"], rb["desc"]
+        pa_all, pb_all = (feature_positions(r, cfg.kp_frac_bits)[:2] for r in (ra, rb))
+        ia, ib = np.arange(len(ra)), np.arange(len(rb))
+    else:
+        fa, ia, _, da = _golden_frame(a, cfg, params)
+        fb, ib, _, db = _golden_frame(b, cfg, params)
+        n_feats = [len(fa.features), len(fb.features)]
+        pa_all = feature_positions(fa.features, cfg.kp_frac_bits)[:2]
+        pb_all = feature_positions(fb.features, cfg.kp_frac_bits)[:2]
     idx = match(da, db, ratio=args.ratio)
-    xa, ya = feature_positions(fa.features, cfg.kp_frac_bits)[:2]
-    xb, yb = feature_positions(fb.features, cfg.kp_frac_bits)[:2]
+    xa, ya = pa_all
+    xb, yb = pb_all
     pairs = [[float(xa[ia[i]]), float(ya[ia[i]]), float(xb[ib[j]]), float(yb[ib[j]])] for i, j in idx]
-    report = {"features_a": int(len(fa.features)), "features_b": int(len(fb.features)),
+    report = {"features_a": int(n_feats[0]), "features_b": int(n_feats[1]),
               "descriptors_a": int(len(da)), "descriptors_b": int(len(db)),
               "matches": len(pairs), "correct": None, "correct_rate": None, "pairs": pairs,
-              "ratio": args.ratio}
+              "ratio": args.ratio, "source": f"rtl ({args.backend})" if args.rtl else "golden"}
+    if args.rtl:
+        report["descriptor_engine"] = descriptor_summary(run)
     ok = None
     if H is not None:
         pa = np.array([[p[0], p[1]] for p in pairs]).reshape(-1, 2)
@@ -144,7 +161,7 @@ def _sim_setup(args, cfg):
     return frames, notes
 
 
-def _run_system(args, cfg, frames):
+def _run_system(args, cfg, frames, descriptors=False, params=None):
     from tqdm import tqdm
 
     from ..system import run_frames
@@ -152,7 +169,8 @@ def _run_system(args, cfg, frames):
     bar = tqdm(total=2, desc="simulate", unit="step", leave=False, disable=getattr(args, "quiet", False))
     bar.set_postfix_str(f"{args.backend}: {len(frames)} frame(s), building/simulating")
     try:
-        run = run_frames(frames, cfg, backend=args.backend, vcd=getattr(args, "vcd", None))
+        run = run_frames(frames, cfg, backend=args.backend, vcd=getattr(args, "vcd", None), descriptors=descriptors,
+                         params=params)
     except Exception as e:  # a missing simulator or a build failure is the user's environment
         from ..backends.verilator import VerilatorBuildError, VerilatorNotFound
         if isinstance(e, (VerilatorNotFound, VerilatorBuildError)):
@@ -173,6 +191,55 @@ def _clock_line(cfg, run) -> str:
             f"OriMag {cfg.orimag_hz / 1e6:g} MHz")
 
 
+def _check_engine(cfg, params):
+    from hdl.descriptor import check_params
+    try:
+        check_params(cfg, params)
+    except ValueError as e:
+        raise UserError(f"--descriptors: {e}") from None
+
+
+def hardware_descriptors(recs: list, feats, desc) -> None:
+    """Put the engine's records ``desc`` (DESCRIPTOR_DTYPE) into the feature records ``recs`` (of
+    ``feats``): ``"orientation"`` (degrees) and ``"theta"`` (16-bit binary angle) of the dominant
+    orientation and its ``"descriptor"`` (128 ints); ``"extra_orientations"`` / ``"extra_descriptors"``
+    for the further peaks (``desc["rank"]`` 0 is the dominant one; ``desc`` is sorted by feature and rank)."""
+    keys = ("octave", "y", "x", "scale", "off_x", "off_y", "off_s", "contrast", "moves")
+    where = {tuple(int(f[k]) for k in keys): i for i, f in enumerate(feats)}
+    for d in desc:
+        i = where.get(tuple(int(d[k]) for k in keys))
+        if i is None:
+            continue
+        r = recs[i]
+        deg = round(float(d["theta"]) * 360.0 / 65536.0, 3)
+        if d["rank"] == 0:
+            r["orientation"], r["theta"], r["descriptor"] = deg, int(d["theta"]), d["desc"].tolist()
+        else:
+            r.setdefault("extra_orientations", []).append(deg)
+            r.setdefault("extra_descriptors", []).append(d["desc"].tolist())
+
+
+def descriptor_summary(run) -> dict:
+    """The engine's figures for the JSON report: its monitors, cycles, and descriptors per second at the
+    frame rate the run measured."""
+    st = run.desc_status
+    n = sum(len(d) for d in run.descriptors)
+    return {"descriptors": n, "per_frame": [int(len(d)) for d in run.descriptors], "status": st,
+            "cycles": run.desc_cycles,
+            "descriptors_per_s": n / run.n_frames * run.fps if run.n_frames else 0.0,
+            "nios_ii_descriptors_per_s": 1.0 / 11.7e-3}
+
+
+def descriptor_line(run) -> str:
+    s = descriptor_summary(run)
+    st = s["status"]
+    return (f"descriptor engine: {s['descriptors']} descriptors ({s['descriptors_per_s']:,.0f} per second at "
+            f"{run.fps:.2f} frames/s; the paper's NIOS II: {s['nios_ii_descriptors_per_s']:.0f}), "
+            f"{s['cycles']['work_per_descriptor']:.0f} cycles per descriptor at "
+            f"{run.cfg.orimag_hz / 1e6:g} MHz, features dropped: {st['dropped_full']} (queue full) + "
+            f"{st['dropped_late']} (late)")
+
+
 def cmd_simulate(args):
     from tqdm import tqdm
 
@@ -185,15 +252,21 @@ def cmd_simulate(args):
     cfg = config_from_args(args)
     params = descriptor_params_from_args(args)
     frames, notes = _sim_setup(args, cfg)
-    run = _run_system(args, cfg, frames)
+    if args.descriptors:
+        _check_engine(cfg, params)
+    run = _run_system(args, cfg, frames, descriptors=args.descriptors, params=params)
     checks = compare(run, golden_frames(frames, cfg, run)) if args.check else [None] * len(frames)
     out_frames, first_recs = [], None
     for k in tqdm(range(len(frames)), desc="descriptors", unit="frame", leave=False):
         feats = run.features[k]
         idx, angles, _ = descriptors(run.orimag[k], feats, cfg, params)   # the software stage on the RTL's data
         recs = feature_records(feats, cfg, angles, idx)
+        if args.descriptors:
+            hardware_descriptors(recs, feats, run.descriptors[k])
         first_recs = recs if first_recs is None else first_recs
         out_frames.append(frame_report(run, k, recs, checks[k]))
+        if args.descriptors:
+            out_frames[-1]["descriptors"] = int(len(run.descriptors[k]))
     fps = run.fps
     for k, fr in enumerate(out_frames):
         status = "" if checks[k] is None else (
@@ -203,11 +276,15 @@ def cmd_simulate(args):
               f"dropped {fr['fifo_overflows']}, camera pixels lost {fr['camera_overruns']}{status}")
     print(f"{args.backend}: {sum(run.cycles.values())} cycles {run.cycles} in {run.sim_s:.2f} s "
           f"({run.cycles_per_s:,.0f} cycles/s); {_clock_line(cfg, run)}")
+    if args.descriptors:
+        print(descriptor_line(run))
     report = {"inputs": notes, "width": cfg.width, "height": cfg.height, "backend": args.backend,
               "frames": out_frames, "wall_s": run.wall_s, "sim_s": run.sim_s, "build_s": run.build_s,
               "sim_cycles_per_s": run.cycles_per_s, "cycles": run.cycles, "clocks_hz": cfg.clocks,
               "fps": fps, "camera_overrun": run.camera_overrun, "kp_cycles": run.kp_status,
               "config": cfg.summary()}
+    if args.descriptors:
+        report["descriptor_engine"] = descriptor_summary(run)
     if args.json:
         write_json(args.json, report)
     if args.plot:
@@ -355,6 +432,9 @@ def add_parsers(sub) -> None:
     m.add_argument("--tol", type=float, default=3.0, help="pixels within which a match is correct (default 3)")
     m.add_argument("--json", metavar="OUT")
     m.add_argument("--plot", metavar="OUT.png", help="A and B side by side with the matches (Fig. 11)")
+    m.add_argument("--rtl", action="store_true",
+                   help="match the simulated hardware's features and on-chip descriptors instead of golden's")
+    m.add_argument("--backend", default="verilator", help="with --rtl: verilator (default) or pysim")
     add_config(m)
     m.set_defaults(func=cmd_match)
 
@@ -372,6 +452,9 @@ def add_parsers(sub) -> None:
             sp.add_argument("--check", action="store_true",
                             help="compare every frame with the golden model; exit 1 on any difference")
             sp.add_argument("--vcd", metavar="OUT.vcd", help="write a waveform")
+            sp.add_argument("--descriptors", action="store_true",
+                            help="with the on-chip descriptor engine: each feature gets the hardware's "
+                                 "orientation and 128-byte descriptor (--check compares them with golden)")
             sp.set_defaults(func=cmd_simulate)
         else:
             sp.add_argument("--depths", metavar="D0,D1,D2", help="FIFO depths (default 127,256,512)")

@@ -319,14 +319,21 @@ def _descriptors(res, top, cfg, t_after, frames_of, n):
                 ends.append(int(c))
             cur = None
     fo = frames_of([r[0]["octave"] for r in recs], [r[1] for r in recs])
+    # rank: the engine emits a feature's descriptors one after the other, the dominant one first
+    rank, prev = [], None
+    for rec in recs:
+        key = tuple(rec[0].values()) + (rec[1],)
+        rank.append(rank[-1] + 1 if key == prev else 0)
+        prev = key
     out = []
     for k in range(n):
-        sel = [r for r, f in zip(recs, fo) if f == k]
+        sel = [(r, q) for r, f, q in zip(recs, fo, rank) if f == k]
         a = np.zeros(len(sel), DESCRIPTOR_DTYPE)
-        for i, (rec, _, th, b) in enumerate(sel):
+        for i, ((rec, _, th, b), q) in enumerate(sel):
             for name, val in rec.items():
                 a[i][name] = val
             a[i]["theta"] = th
+            a[i]["rank"] = q
             a[i]["desc"] = b
         out.append(sort_descriptors(a))
     status = unpack(top.signature.members["desc_status"].shape, res.monitor_final["desc_status"])

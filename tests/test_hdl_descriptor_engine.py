@@ -1,0 +1,192 @@
+# amaranth: UnusedElaboratable=no
+"""The descriptor engine (hdl/descriptor/engine.py) against golden.descriptor_int, byte for byte.
+
+Block level under pysim: OriMag's words of every octave stream in (one per cycle, no ``ready``), Kp's
+features arrive at chosen cycles, the records on ``o`` must equal
+:func:`golden.descriptor_int.descriptor_records` exactly, and the monitors must count what was dropped.
+Whole frames at 320x240 under Verilator are in tests/test_system_descriptors.py.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from amaranth.sim import Simulator
+
+from golden import descriptor_int as gd
+from golden import pipeline
+from golden.config import SiftConfig
+from golden.features import DESCRIPTOR_DTYPE, sort_descriptors
+from hdl.descriptor import DescriptorEngine
+
+from .conftest import photo
+
+SMALL = SiftConfig(width=48, height=32)
+
+
+def orimag_words(orimag, o):
+    mag, ori = orimag[o]
+    h, w = mag.shape
+    for y in range(h):
+        for x in range(w):
+            yield {"data": {"mag": int(mag[y, x]), "ori": int(ori[y, x])}, "first": int(x == 0 and y == 0),
+                   "eol": int(x == w - 1), "last": int(x == w - 1 and y == h - 1)}
+
+
+def run_engine(cfg, orimag, feats, feature_cycles, *, frames=None, max_cycles=None, stall=0.0, seed=0):
+    """Simulate a :class:`DescriptorEngine` (pysim): octave ``o``'s OriMag words from cycle 0, one per
+    cycle (``orimag``: one golden OriMag pyramid per frame, streamed one after the other), feature ``k``
+    offered in cycle ``feature_cycles[k]`` (whether or not it is taken: ``features.ready`` is always 1).
+    Returns ``(records, status)``: the output as DESCRIPTOR_DTYPE (sort_descriptors order) and the
+    final monitors."""
+    eng = DescriptorEngine(cfg)
+    sim = Simulator(eng)
+    sim.add_clock(1e-8)
+    frames = [0] * len(feats) if frames is None else frames
+    pyramids = orimag if isinstance(orimag, list) and isinstance(orimag[0], list) else [orimag]
+    got, status = [], {}
+    rng = np.random.default_rng(seed)
+
+    def src(o):
+        async def proc(ctx):
+            port = eng.orimag[o]
+            for pyr in pyramids:
+                for wd in orimag_words(pyr, o):
+                    ctx.set(port.payload, wd)
+                    ctx.set(port.valid, 1)
+                    await ctx.tick()
+            ctx.set(port.valid, 0)
+        return proc
+
+    order = np.argsort(feature_cycles, kind="stable")
+
+    async def fsrc(ctx):
+        now = 0
+        for k in order:
+            t = int(feature_cycles[k])
+            if t > now:
+                await ctx.tick().repeat(t - now)
+                now = t
+            f = feats[k]
+            ctx.set(eng.features.payload, {"feature": {n: int(f[n]) for n in f.dtype.names}, "frame": frames[k]})
+            ctx.set(eng.features.valid, 1)
+            await ctx.tick()
+            now += 1
+            ctx.set(eng.features.valid, 0)
+
+    n_words = sum(cfg.octave_size(0)[0] * cfg.octave_size(0)[1] for _ in pyramids)
+    end = max(n_words, int(max(feature_cycles, default=0))) + 1
+
+    async def sink(ctx):
+        cur, cycle, quiet = [], 0, 0
+        while True:
+            ready = int(rng.random() >= stall)
+            ctx.set(eng.o.ready, ready)
+            valid, p = ctx.get(eng.o.valid), ctx.get(eng.o.payload)
+            await ctx.tick()
+            cycle += 1
+            if valid and ready:
+                cur.append(p.byte)
+                assert p.first == (len(cur) == 1)
+                if p.last:
+                    got.append((p.feature, p.frame, p.theta, cur))
+                    cur = []
+            quiet = 0 if ctx.get(eng.busy) else quiet + 1
+            if (cycle > end and quiet > 20) or (max_cycles and cycle > max_cycles):
+                assert not cur, "a descriptor was cut"
+                st = ctx.get(eng.status)
+                status.update({name: getattr(st, name) for name in
+                               ("features", "descriptors", "dropped_full", "dropped_late", "overflow", "late")})
+                status["queue_max"] = [st.queue_max[o] for o in range(cfg.octaves)]
+                return
+
+    for o in range(cfg.octaves):
+        sim.add_process(src(o))
+    sim.add_process(fsrc)
+    sim.add_testbench(sink)
+    sim.run()
+    a = np.zeros(len(got), DESCRIPTOR_DTYPE)
+    for i, (f, _, th, b) in enumerate(got):
+        for n in feats.dtype.names:
+            a[i][n] = getattr(f, n)
+        a[i]["theta"] = th
+        # the engine emits a feature's descriptors one after another, the dominant one first
+        a[i]["rank"] = a[i - 1]["rank"] + 1 if i and all(a[i][n] == a[i - 1][n] for n in feats.dtype.names) else 0
+        a[i]["desc"] = b
+    return sort_descriptors(a), status
+
+
+@pytest.fixture(scope="module")
+def small_frame():
+    img = photo("coffee", (SMALL.width, SMALL.height))
+    return pipeline.run(img, SMALL)
+
+
+def test_small_frame_equals_golden(small_frame):
+    """Every feature of a 48x32 frame (the features offered after the frame, the sink stalling): the
+    records equal golden's byte for byte, and features with extra orientations occur."""
+    g = small_frame
+    want = gd.descriptor_records(g.orimag, g.features, SMALL)
+    assert len(g.features) >= 10 and len(want) > len(g.features)
+    n = SMALL.width * SMALL.height
+    got, st = run_engine(SMALL, g.orimag, g.features, np.arange(len(g.features)) * 7 + n + 5, stall=0.3)
+    assert np.array_equal(got, want)
+    assert st["features"] == len(g.features) and st["descriptors"] == len(want)
+    assert st["dropped_full"] == st["dropped_late"] == st["overflow"] == st["late"] == 0
+
+
+def test_features_before_their_rows_wait(small_frame):
+    """Features offered at cycle 0, before any OriMag row: each waits until its region's rows are in
+    the window, and the result is the same."""
+    g = small_frame
+    want = gd.descriptor_records(g.orimag, g.features, SMALL)
+    got, st = run_engine(SMALL, g.orimag, g.features, np.arange(len(g.features)))
+    assert np.array_equal(got, want)
+    assert max(st["queue_max"]) >= 2
+
+
+def test_full_queue_drops_and_counts(small_frame):
+    """A one-deep queue per octave and every feature at once: the features that found room are
+    described exactly, the others are dropped, counted, and flagged."""
+    g = small_frame
+    cfg = SMALL.replace(desc_queue_depth=1)
+    f = g.features
+    got, st = run_engine(cfg, g.orimag, f, np.arange(len(f)))
+    kept = np.zeros(len(f), bool)
+    seen = set()
+    for k in range(len(f)):            # the first feature of each octave finds the queue empty
+        if f["octave"][k] not in seen:
+            kept[k] = True
+            seen.add(f["octave"][k])
+    want = gd.descriptor_records(g.orimag, f[kept], cfg)
+    assert np.array_equal(got, want)
+    assert st["dropped_full"] == len(f) - kept.sum() and st["overflow"] == 1
+    assert st["features"] == kept.sum() and st["late"] == 0
+
+
+def test_late_features_are_dropped_and_counted():
+    """A 48x96 frame and a 64-row window, the features offered after the whole frame: the ones whose
+    region's first row has left the window (or would within the guard rows) are dropped as late and
+    counted; the others are exact."""
+    cfg = SiftConfig(width=48, height=96)
+    g = pipeline.run(photo("coffee", (48, 96)), cfg)
+    f = g.features
+    n = cfg.width * cfg.height
+    got, st = run_engine(cfg, g.orimag, f, np.arange(len(f)) + n + 5)
+    t = gd.tables(cfg)
+    rows_done = [cfg.octave_size(o)[1] for o in range(cfg.octaves)]
+    low = np.maximum(f["y"].astype(int) - t.pad, 0)
+    late = rows_done[0] - low >= cfg.desc_window_rows - cfg.desc_guard_rows
+    late &= f["octave"] == 0            # octaves 1, 2 are 48 and 24 rows: they fit
+    assert 0 < late.sum() < len(f)
+    want = gd.descriptor_records(g.orimag, f[~late], cfg)
+    assert np.array_equal(got, want)
+    assert st["dropped_late"] == late.sum() and st["late"] == 1 and st["overflow"] == 0
+
+
+def test_constructor_checks():
+    from golden.descriptor_params import DescriptorParams
+    with pytest.raises(ValueError, match="bilinear"):
+        DescriptorEngine(SMALL, DescriptorParams(mag_interp="nearest"))
+    with pytest.raises(ValueError, match="desc_window_rows"):
+        DescriptorEngine(SMALL.replace(desc_window_rows=32))
