@@ -16,7 +16,7 @@ import numpy as np
 
 from synth.files import OutputError, atomic_output, check_writable  # noqa: F401  (one implementation)
 
-__all__ = ["UserError", "OutputError", "MIN_INPUT_SIDE", "DATA", "SAMPLE", "PHOTOS", "bundled", "resize_frame",
+__all__ = ["UserError", "OutputError", "MIN_INPUT_SIDE", "DATA", "SAMPLE", "PHOTOS", "bundled", "dense_texture", "resize_frame",
            "load_image", "load_frames", "write_json", "atomic_output", "check_writable", "to_grey_frame"]
 
 #: Images smaller than this (either side) are rejected rather than blown up to the frame size.
@@ -51,6 +51,18 @@ def bundled(name: str, size=None) -> np.ndarray:
     if img is None:
         raise UserError(f"{DATA / name}.png: cannot read the bundled photograph")
     return img if size is None else resize_frame(img, *size)
+
+
+def dense_texture(width: int = 320, height: int = 240, seed: int = 1, blur: float = 1.8) -> np.ndarray:
+    """A synthetic frame full of features (the descriptor engine's worst case): Gaussian noise (mean
+    128, sd 60, ``numpy.random.default_rng(seed)``) blurred by ``blur`` pixels with OpenCV, clipped to
+    uint8. At 320x240 and the default configuration about 1,800 features and 2,900 descriptors
+    (a photograph gives about 1,000 features)."""
+    import cv2
+
+    rng = np.random.default_rng(seed)
+    noise = rng.normal(128.0, 60.0, (height, width))
+    return np.clip(cv2.GaussianBlur(noise, (0, 0), blur), 0, 255).astype(np.uint8)
 
 
 def to_grey_frame(img: np.ndarray, width: int, height: int, what: str = "image"):

@@ -76,6 +76,10 @@ BLOCKS: dict[str, Block] = {
                      "lowest-octave-first arbiter between the DoG->Kp FIFOs and Kp (IV-C3)"),
     "kpfifo": Block("hdl.kp.fifo", "KpFifo", lambda c, cfg: c(cfg, cfg.fifo_depths[0]), None,
                     "octave 0's DoG->Kp crossing FIFO, 127 words (pixel -> kp)"),
+    "descriptor": Block("hdl.descriptor.engine", "DescriptorEngine", lambda c, cfg: c(cfg), "orimag",
+                        "the on-chip descriptor engine: OriMag row windows, queues, sampler, peaks, normaliser"),
+    "camera": Block("hdl.top", "SiftTop", lambda c, cfg: c(cfg, descriptors=True), None,
+                    "the feature camera: the whole pipeline with the descriptor engine (domains pixel, kp, orimag)"),
 }
 
 

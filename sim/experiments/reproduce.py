@@ -29,7 +29,7 @@ import numpy as np
 from golden.config import SiftConfig, preset
 from golden.match import MATCH_RATIO
 
-from ..io import PHOTOS, write_json
+from ..io import PHOTOS, UserError, write_json
 from .common import eval_task, out_dir, photo, pool_map, run_verilator
 from .tables import PAPER, kp_measured, markdown, table1
 
@@ -79,6 +79,33 @@ def measure_throughput(cfg: SiftConfig, names, area: bool = False) -> dict:
         est = estimate(cfg, ["top"])["total"]
         t["area"] = {k: est[k] for k in ("aluts", "registers", "ram_bits", "mult18")} | {"pct": est["pct"]}
     return t
+
+
+#: The paper's software descriptor: 11.7 ms per descriptor on the NIOS II (V, Table III).
+NIOS_II_S_PER_DESCRIPTOR = 11.7e-3
+
+
+def measure_descriptors(cfg: SiftConfig, frames, label: str) -> dict:
+    """The feature camera (SiftTop with the descriptor engine) on ``frames`` in Verilator at ``cfg``'s
+    clocks: descriptors per frame and per second at the frame rate the camera ran, the engine's cycles,
+    what it dropped, and whether every descriptor equals golden.descriptor_int's."""
+    from ..system import compare, golden_frames, run_frames
+
+    r = run_frames(frames, cfg, backend="verilator", descriptors=True)
+    if r.stop_reason != "done":
+        raise UserError(f"simulation stopped early ({r.stop_reason})")
+    checks = compare(r, golden_frames(frames, cfg, r))
+    n = [len(d) for d in r.descriptors]
+    st = r.desc_status
+    return {"frames": label, "width": cfg.width, "height": cfg.height, "features_per_frame": [len(f) for f in r.features],
+            "descriptors_per_frame": n, "fps": r.fps, "descriptors_per_s": float(np.mean(n) * r.fps),
+            "nios_ii_descriptors_per_s": 1.0 / NIOS_II_S_PER_DESCRIPTOR,
+            "orimag_hz": cfg.orimag_hz, "cycles_per_descriptor_mean": r.desc_cycles["work_per_descriptor"],
+            "cycles_per_feature_min": r.desc_cycles["feature_min"], "cycles_per_feature_max": r.desc_cycles["feature_max"],
+            "us_per_descriptor": r.desc_cycles["work_per_descriptor"] / cfg.orimag_hz * 1e6,
+            "dropped_full": st["dropped_full"], "dropped_late": st["dropped_late"], "queue_max": st["queue_max"],
+            "camera_overruns": int(sum(r.camera_lost)), "fifo_dropped": r.fifo_dropped,
+            "rtl_equals_golden": all(c["matches_golden"] for c in checks)}
 
 
 def reproduce(out, quick: bool = False, workers: int = 1, quiet: bool = False, hd: bool = False,
@@ -158,6 +185,15 @@ def reproduce(out, quick: bool = False, workers: int = 1, quiet: bool = False, h
         if hd:
             throughput["1280x720"] = measure_throughput(SiftConfig(**preset("hd720")), PHOTOS[:2], area=area)
     done(2, t0)
+
+    # 3b. the feature camera: descriptors on chip, the photographs and two dense frames at 320x240
+    from ..io import dense_texture
+    dcfg = fcfg if quick else full
+    desc_hw = {"photographs": measure_descriptors(dcfg, [photo(n, dcfg.width, dcfg.height) for n in
+                                                          (PHOTOS[:1] if quick else PHOTOS)], "photographs")}
+    if not quick:
+        desc_hw["dense"] = measure_descriptors(full, [dense_texture(full.width, full.height, seed=s) for s in (1, 2)],
+                                               "dense texture (sim.io.dense_texture, seeds 1, 2)")
 
     # 4. accuracy (golden model; RTL == golden checked in step 1): the default and the paper preset on the
     # test set (quick: a dev subset), golden and OpenCV at the same ratios; Fig. 5 / Fig. 2 on the dev set
@@ -253,6 +289,7 @@ def reproduce(out, quick: bool = False, workers: int = 1, quiet: bool = False, h
                             for k in ("320x240", "640x480")}
                            | ({"1280x720": throughput["1280x720"]["camera_overruns"]} if "1280x720" in throughput else {}),
         "throughput": throughput,
+        "descriptors_hw": desc_hw,
         "table1": rows,
         "paper_published": PAPER,
         "timings_s": timings,

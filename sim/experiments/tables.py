@@ -184,6 +184,20 @@ def markdown(r: dict) -> str:
             extra = f" (at 50 MHz: {row['throughput'] * row['ops'] / 50e6:.2f}x)"
         L.append(f"| {row['block']} | {_fmt_si(row['throughput'])} | {row['ops']} | {row['clock']} "
                  f"{row['clock_hz'] / 1e6:.3g} MHz | {req_s}{extra} | {pap} | {ach} | {row['measured']} |")
+    if r.get("descriptors_hw"):
+        L += ["", "## Descriptors in hardware (the feature camera)", "",
+              "The descriptor engine (hdl/descriptor) on the camera's frames in Verilator at the configured clocks; "
+              "the paper's NIOS II takes 11.7 ms per descriptor.", "",
+              "| frames | size | features/frame | descriptors/frame | fps | descriptors/s | NIOS II /s | cycles/descriptor "
+              "(mean) | cycles/feature (min-max) | dropped (queue / late) | RTL == golden |",
+              "|---|---|---|---|---:|---:|---:|---:|---|---|---|"]
+        for d in r["descriptors_hw"].values():
+            L.append(f"| {d['frames']} | {d['width']}x{d['height']} | {', '.join(map(str, d['features_per_frame']))} | "
+                     f"{', '.join(map(str, d['descriptors_per_frame']))} | {d['fps']:.2f} | {d['descriptors_per_s']:,.0f} | "
+                     f"{d['nios_ii_descriptors_per_s']:.0f} | {d['cycles_per_descriptor_mean']:.0f} "
+                     f"({d['us_per_descriptor']:.2f} us at {d['orimag_hz'] / 1e6:g} MHz) | "
+                     f"{d['cycles_per_feature_min']}-{d['cycles_per_feature_max']} | {d['dropped_full']} / "
+                     f"{d['dropped_late']} | {d['rtl_equals_golden']} |")
     L += ["", "## DoG->Kp FIFOs (five photographs)", "", "![FIFO occupancy](fifo.png)", "",
           "| frame | octave 0 | octave 1 | octave 2 |", "|---|---:|---:|---:|"]
     for name, m in r["fifo_max_per_frame"].items():
