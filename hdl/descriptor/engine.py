@@ -47,6 +47,7 @@ Cycles per feature with ``k`` orientations: about ``2 + 256 + 7 + 36 + PeakFinde
 
 from __future__ import annotations
 
+import numpy as np
 from amaranth.hdl import Array, Cat, Const, Module, Mux, Signal, signed, unsigned
 from amaranth.lib import data, fifo, memory, stream, wiring
 from amaranth.lib.wiring import In, Out
@@ -92,7 +93,7 @@ class DescriptorEngine(wiring.Component):
             peaks = PeakFinder(cfg, params)
         if normaliser is None:
             from .normalise import Normaliser
-            normaliser = Normaliser(cfg, params)
+            normaliser = Normaliser(cfg, params, banks=2)   # the next descriptor comes in while one is out
         self.peaks, self.norm = peaks, normaliser
         super().__init__({
             "orimag": In(stream.Signature(orimag_layout(cfg))).array(cfg.octaves),
@@ -174,11 +175,15 @@ class DescriptorEngine(wiring.Component):
                                  init=[int(v) for v in t.step])
         m.submodules.step_rom = step_rom
         step_rd = step_rom.read_port(transparent_for=())
-        trig_bits = gd.TRIG_FRAC + 2
-        trig = memory.Memory(shape=data.ArrayLayout(signed(trig_bits), 2), depth=1 << gd.TRIG_INDEX_BITS,
-                             init=[[int(c), int(s)] for c, s in zip(t.cos, t.sin)])
+        # Quarter-wave cosine ROM (1025 entries, 15 bits): cos and sin of the 4096-step turn by symmetry
+        # (the reconstruction equals golden's full tables exactly, checked here).
+        nq = 1 << (gd.TRIG_INDEX_BITS - 2)
+        quarter = [int(v) for v in t.cos[:nq + 1]]
+        _check_quarter_wave(t, quarter)
+        trig = memory.Memory(shape=unsigned(gd.TRIG_FRAC + 1), depth=nq + 1, init=quarter)
         m.submodules.trig_rom = trig
-        trig_rd = trig.read_port(transparent_for=())
+        cos_rd = trig.read_port(transparent_for=())
+        sin_rd = trig.read_port(transparent_for=())
         gbits = gd.GAUSS_FRAC
         gauss = memory.Memory(shape=data.ArrayLayout(unsigned(gbits), 2), depth=R * R,
                               init=[[int(a), int(b)] for a, b in zip(t.g_ori, t.g_desc)])
@@ -219,7 +224,15 @@ class DescriptorEngine(wiring.Component):
         m.d.comb += step_rd.addr.eq(Mux(dsc < 0, 0, Mux(dsc > len(t.step) - 1, len(t.step) - 1, dsc)))
         ti = Signal(gd.TRIG_INDEX_BITS)
         tsh = gd.ANGLE_BITS - gd.TRIG_INDEX_BITS
-        m.d.comb += [ti.eq((theta + (1 << (tsh - 1))) >> tsh), trig_rd.addr.eq(ti)]
+        m.d.comb += ti.eq((theta + (1 << (tsh - 1))) >> tsh)
+        quad, rq = ti[-2:], ti[:-2]
+        m.d.comb += [cos_rd.addr.eq(Mux(quad[0], nq - rq, rq)), sin_rd.addr.eq(Mux(quad[0], rq, nq - rq))]
+        quad_r = Signal(2)                  # the quadrant of the ROM read in flight (data next cycle)
+        m.d.sync += quad_r.eq(quad)
+        cos_v, sin_v = Signal(signed(gd.TRIG_FRAC + 2)), Signal(signed(gd.TRIG_FRAC + 2))
+        # quadrant 0: (Q[r], Q[q-r]); 1: (-Q[q-r], Q[r]); 2: (-Q[r], -Q[q-r]); 3: (Q[q-r], -Q[r])
+        m.d.comb += [cos_v.eq(Mux(quad_r[0] ^ quad_r[1], -cos_rd.data, cos_rd.data)),
+                     sin_v.eq(Mux(quad_r[1], -sin_rd.data, sin_rd.data))]
 
         hist = Array(Signal(HIST_BITS_ORI, name=f"hist{k}") for k in range(cfg.ori_bins))
         nacc = ns * ns * nb
@@ -248,8 +261,9 @@ class DescriptorEngine(wiring.Component):
         nxg, nyg = Signal(signed(pos_bits)), Signal(signed(pos_bits))
         m.d.comb += [nxg.eq((px + near) >> gd.POS_FRAC), nyg.eq((py + near) >> gd.POS_FRAC)]
         sizes = [cfg.octave_size(o) for o in range(O)]
-        Wmax = Array(Const(w - 1, 16) for w, _ in sizes)[octv]
-        Hmax = Array(Const(h - 1, 16) for _, h in sizes)[octv]
+        Wmax, Hmax = Signal(16), Signal(16)
+        m.d.comb += [Wmax.eq(Array(Const(w - 1, 16) for w, _ in sizes)[octv]),
+                     Hmax.eq(Array(Const(h - 1, 16) for _, h in sizes)[octv])]
         ncx = Mux(nxg < 0, 0, Mux(nxg > Wmax, Wmax, nxg))
         ncy = Mux(nyg < 0, 0, Mux(nyg > Hmax, Hmax, nyg))
         for o, w in enumerate(wins):
@@ -292,7 +306,8 @@ class DescriptorEngine(wiring.Component):
         # stage 5: orientation histogram, or the descriptor's orientation weights
         osh = gd.ANGLE_BITS - (nb.bit_length() - 1) - gd.ORI_FRAC
         rel = Signal(16)
-        m.d.comb += rel.eq(code_angle[code4] - theta)
+        angle4 = Signal(16)
+        m.d.comb += [angle4.eq(code_angle[code4]), rel.eq(angle4 - theta)]
         relq = Signal(gd.ANGLE_BITS - osh + 1)
         m.d.comb += relq.eq((rel + (1 << (osh - 1))) >> osh)
         of = 1 << gd.ORI_FRAC
@@ -306,8 +321,10 @@ class DescriptorEngine(wiring.Component):
         with m.If(v4 & ~desc_mode):
             m.d.sync += hist[code4].eq(hist[code4] + w4)
         # stage 6: route to the eight banks
-        bi, bj = blk_tab[vv5], blk_tab[u5]
-        yw, xw = xw_tab[vv5], xw_tab[u5]
+        # (each table read once into a signal: an ArrayProxy is re-emitted at every use)
+        bi, bj = Signal(range(ns + 1)), Signal(range(ns + 1))
+        yw, xw = Signal(range(2 * cell + 1)), Signal(range(2 * cell + 1))
+        m.d.comb += [bi.eq(blk_tab[vv5]), bj.eq(blk_tab[u5]), yw.eq(xw_tab[vv5]), xw.eq(xw_tab[u5])]
         o1 = Signal(range(nb))
         m.d.comb += o1.eq(o05 + 1)           # mod nb (power of two)
         prods, entries, ens = [], [], []
@@ -327,7 +344,8 @@ class DescriptorEngine(wiring.Component):
             pr = Signal(acc_bits, name=f"prod{b}")
             en = Signal(name=f"en{b}")
             ent = Signal(range(per_bank), name=f"ent{b}")
-            m.d.sync += [pr.eq(c * (i_w * j_w)), en.eq(v5 & i_ok & j_ok),
+            m.d.sync += [pr.eq(_times_odd(_times_odd(c, i_w), j_w) if cell == 4 else c * i_w * j_w),
+                         en.eq(v5 & i_ok & j_ok),
                          ent.eq(((i_idx >> 1) * hs_ + (j_idx >> 1)) * (nb // 2) + (o_idx >> 1))]
             prods.append(pr)
             entries.append(ent)
@@ -464,8 +482,8 @@ class DescriptorEngine(wiring.Component):
             with m.State("AB"):
                 m.d.comb += work.eq(1)
                 half_t = 1 << (gd.TRIG_FRAC - 1)
-                m.d.sync += [A.eq((s * trig_rd.data[0] + half_t) >> gd.TRIG_FRAC),
-                             B.eq((s * trig_rd.data[1] + half_t) >> gd.TRIG_FRAC)]
+                m.d.sync += [A.eq((s * cos_v + half_t) >> gd.TRIG_FRAC),
+                             B.eq((s * sin_v + half_t) >> gd.TRIG_FRAC)]
                 m.next = "START"
             with m.State("READOUT"):        # the 128 sums to the normaliser, the header to its queue
                 m.d.comb += [work.eq(1)]
@@ -491,6 +509,24 @@ class DescriptorEngine(wiring.Component):
         busy += [q.r_rdy for q in qs]
         m.d.comb += self.busy.eq(Cat(*busy).any())
         return m
+
+
+def _times_odd(x, w):
+    """``x * w`` for a small odd ``w`` (1, 3, 5, 7: the spatial weights in eighths) by shift-and-add and a
+    4-way choice, so that these eight products per cycle take no hardware multiplier."""
+    return Array([x, x + (x << 1), x + (x << 2), (x << 3) - x])[w >> 1]
+
+
+def _check_quarter_wave(t, quarter):
+    n = len(t.cos)
+    q = n // 4
+    i = np.arange(n)
+    quad, r = i // q, i % q
+    Q = np.asarray(quarter)
+    cos = np.where(quad == 0, Q[r], np.where(quad == 1, -Q[q - r], np.where(quad == 2, -Q[r], Q[q - r])))
+    sin = np.where(quad == 0, Q[q - r], np.where(quad == 1, Q[r], np.where(quad == 2, -Q[q - r], -Q[r])))
+    if not (np.array_equal(cos, t.cos) and np.array_equal(sin, t.sin)):
+        raise ValueError("the sin / cos tables are not quarter-wave symmetric")
 
 
 def _sat_inc(x):

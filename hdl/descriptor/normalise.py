@@ -416,7 +416,7 @@ class Normaliser(wiring.Component):
             with m.State("SQRT"):
                 with m.If(sqrt.ready):
                     m.d.sync += start_pass + [
-                        T.eq((sqrt.root * self.cq ) >> CLAMP_FRAC)]
+                        T.eq((sqrt.root * self.cq + (1 << (CLAMP_FRAC - 1))) >> CLAMP_FRAC)]
                     m.next = "L1" if self.root else "SQ2"
             if self.root:
                 with m.State("L1"):
