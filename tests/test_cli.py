@@ -88,6 +88,11 @@ def _bad_inputs(tmp_path):
         "verilog unwritable": (["verilog", "--block", "arbiter", "-o", tmp_path / "no" / "x.v"], "does not exist"),
         "synth out is a file": (["synth", "--block", "arbiter", "--out", txt], "not a directory"),
         "synth bad block": (["synth", "--block", "nope", "--out", tmp_path / "s"], "unknown block"),
+        "descriptors window too small": (["simulate", "--descriptors", "--set", "desc_window_rows=32"],
+                                         "--descriptors: desc_window_rows (32) must hold"),
+        "descriptors window not a power of two": (["simulate", "--descriptors", "--set", "desc_window_rows=48"],
+                                                  "desc_window_rows must be a power of two"),
+        "match rtl backend": (["match", SAMPLE, SAMPLE, "--rtl", "--backend", "spice"], "unknown backend 'spice'"),
     }
 
 
@@ -98,7 +103,8 @@ BAD_CASES = ["missing", "not an image", "1 pixel", "bad homography", "missing ho
              "fifo missing input", "fifo not an image", "fifo unwritable plot", "simulate missing input",
              "simulate 1 pixel", "simulate unwritable plot", "match missing image", "match not an image",
              "match unwritable plot", "bench golden missing", "bench golden unwritable", "bench sim missing",
-             "bench sim unwritable", "verilog unwritable", "synth out is a file", "synth bad block"]
+             "bench sim unwritable", "verilog unwritable", "synth out is a file", "synth bad block",
+             "descriptors window too small", "descriptors window not a power of two", "match rtl backend"]
 
 
 @pytest.mark.parametrize("case", BAD_CASES)
@@ -153,3 +159,69 @@ def test_evaluate_images_and_param(tmp_path, capsys):
     rep2 = json.loads(out2.read_text())
     assert rep2["average"]["golden"]["by_ratio"] != rep["average"]["golden"]["by_ratio"]
     assert rep2["average"]["opencv"] == rep["average"]["opencv"]
+
+
+def test_simulate_descriptors_json(tmp_path, capsys):
+    """``simulate --descriptors --check``: every feature of the JSON carries the hardware's orientation
+    and 128 bytes, and they are golden.descriptor_int's (recomputed here from golden's own run)."""
+    from golden import descriptor_int as gd
+    from golden.pipeline import run
+    from sim.io import load_image
+
+    from .conftest import needs_verilator
+    needs_verilator()
+    out = tmp_path / "s.json"
+    assert main(["simulate", "--descriptors", "--check", "--json", str(out)]) == 0
+    assert "descriptor engine:" in capsys.readouterr().out
+    rep = json.loads(out.read_text())
+    feats = rep["frames"][0]["features"]
+    img, _ = load_image(str(SAMPLE), DEFAULT.width, DEFAULT.height)
+    g = run(img, DEFAULT)
+    want = gd.descriptor_records(g.orimag, g.features, DEFAULT)
+    got = {}
+    for f in feats:
+        key = (f["octave"], f["y_octave"], f["x_octave"], f["scale"], f["off_x"], f["off_y"], f["off_s"],
+               f["contrast"], f["moves"])
+        got.setdefault(key, []).append((f["theta"], f["descriptor"]))
+        for d in f.get("extra_descriptors", []):
+            got[key].append((None, d))
+        assert len(f["descriptor"]) == 128 and f["orientation"] == pytest.approx(f["theta"] * 360 / 65536, abs=1e-3)
+    for w in want:
+        key = tuple(int(w[k]) for k in ("octave", "y", "x", "scale", "off_x", "off_y", "off_s", "contrast", "moves"))
+        th, d = got[key][int(w["rank"])]
+        assert d == w["desc"].tolist() and (th is None or th == int(w["theta"]))
+    eng = rep["descriptor_engine"]
+    assert eng["descriptors"] == len(want) == rep["frames"][0]["descriptors"]
+    assert eng["status"]["dropped_full"] == eng["status"]["dropped_late"] == 0
+    assert eng["descriptors_per_s"] == pytest.approx(len(want) * rep["fps"])
+
+
+def test_match_rtl_equals_matching_golden_int_descriptors(tmp_path):
+    """``match --rtl``: the simulated hardware's descriptors matched; the pairs are exactly those of
+    golden.descriptor_int's descriptors of the same two frames through the same matcher."""
+    import cv2
+
+    from golden import descriptor_int as gd
+    from golden.features import feature_positions
+    from golden.match import match
+    from golden.pipeline import run
+
+    from .conftest import needs_verilator
+    needs_verilator()
+    a = cv2.imread(str(SAMPLE), 0)
+    M = cv2.getRotationMatrix2D((160, 120), 20, 1.0)
+    b = cv2.warpAffine(a, M, (320, 240))
+    pa, pb, hp = tmp_path / "a.png", tmp_path / "b.png", tmp_path / "h.txt"
+    cv2.imwrite(str(pa), a)
+    cv2.imwrite(str(pb), b)
+    np.savetxt(hp, np.vstack([M, [0, 0, 1]]))
+    out = tmp_path / "m.json"
+    assert main(["match", str(pa), str(pb), "--homography", str(hp), "--rtl", "--json", str(out)]) == 0
+    rep = json.loads(out.read_text())
+    assert {"features_a", "features_b", "matches", "correct", "correct_rate", "pairs"} <= set(rep)
+    recs = [gd.descriptor_records(g.orimag, g.features, DEFAULT) for g in (run(a, DEFAULT), run(b, DEFAULT))]
+    idx = match(recs[0]["desc"], recs[1]["desc"], ratio=rep["ratio"])
+    (xa, ya), (xb, yb) = (feature_positions(r, DEFAULT.kp_frac_bits)[:2] for r in recs)
+    pairs = [[float(xa[i]), float(ya[i]), float(xb[j]), float(yb[j])] for i, j in idx]
+    assert rep["pairs"] == pairs and rep["matches"] > 100 and rep["correct_rate"] > 0.9
+    assert rep["descriptors_a"] == len(recs[0]) and rep["source"] == "rtl (verilator)"

@@ -33,13 +33,15 @@ def orimag_words(orimag, o):
                    "eol": int(x == w - 1), "last": int(x == w - 1 and y == h - 1)}
 
 
-def run_engine(cfg, orimag, feats, feature_cycles, *, frames=None, max_cycles=None, stall=0.0, seed=0):
+def run_engine(cfg, orimag, feats, feature_cycles, *, frames=None, max_cycles=None, stall=0.0, seed=0,
+               params=None, gap=1):
     """Simulate a :class:`DescriptorEngine` (pysim): octave ``o``'s OriMag words from cycle 0, one per
     cycle (``orimag``: one golden OriMag pyramid per frame, streamed one after the other), feature ``k``
-    offered in cycle ``feature_cycles[k]`` (whether or not it is taken: ``features.ready`` is always 1).
+    offered in cycle ``feature_cycles[k]`` (whether or not it is taken: ``features.ready`` is always 1);
+    ``gap``: cycles per word of octave 0 (octave o: ``gap * 4**o``, the rate a camera gives each octave).
     Returns ``(records, status)``: the output as DESCRIPTOR_DTYPE (sort_descriptors order) and the
     final monitors."""
-    eng = DescriptorEngine(cfg)
+    eng = DescriptorEngine(cfg) if params is None else DescriptorEngine(cfg, params)
     sim = Simulator(eng)
     sim.add_clock(1e-8)
     frames = [0] * len(feats) if frames is None else frames
@@ -55,6 +57,9 @@ def run_engine(cfg, orimag, feats, feature_cycles, *, frames=None, max_cycles=No
                     ctx.set(port.payload, wd)
                     ctx.set(port.valid, 1)
                     await ctx.tick()
+                    if gap > 1:
+                        ctx.set(port.valid, 0)
+                        await ctx.tick().repeat(gap * 4 ** o - 1)
             ctx.set(port.valid, 0)
         return proc
 
@@ -74,7 +79,7 @@ def run_engine(cfg, orimag, feats, feature_cycles, *, frames=None, max_cycles=No
             now += 1
             ctx.set(eng.features.valid, 0)
 
-    n_words = sum(cfg.octave_size(0)[0] * cfg.octave_size(0)[1] for _ in pyramids)
+    n_words = sum(cfg.octave_size(0)[0] * cfg.octave_size(0)[1] for _ in pyramids) * gap
     end = max(n_words, int(max(feature_cycles, default=0))) + 1
 
     async def sink(ctx):
@@ -182,6 +187,39 @@ def test_late_features_are_dropped_and_counted():
     want = gd.descriptor_records(g.orimag, f[~late], cfg)
     assert np.array_equal(got, want)
     assert st["dropped_late"] == late.sum() and st["late"] == 1 and st["overflow"] == 0
+
+
+def test_paper_descriptor_params(small_frame):
+    """The paper preset's descriptor (fixed 16x16-pixel region, plain L2 normalisation, one orientation
+    per feature): the same engine with those parameters equals golden's."""
+    from golden.descriptor_params import DESCRIPTOR_PRESETS, DescriptorParams
+    p = DescriptorParams(**DESCRIPTOR_PRESETS["paper"], arithmetic="int")
+    g = small_frame
+    want = gd.descriptor_records(g.orimag, g.features, SMALL, p)
+    assert len(want) == len(g.features)
+    n = SMALL.width * SMALL.height
+    got, st = run_engine(SMALL, g.orimag, g.features, np.arange(len(g.features)) * 3 + n + 5, params=p)
+    assert np.array_equal(got, want)
+
+
+def test_two_frames_back_to_back():
+    """Two frames through the windows one after the other at a camera's pace (a word of octave 0 every
+    20 cycles), each frame's features tagged with its number and offered while the next frame streams
+    in: every descriptor of both frames exact, nothing late."""
+    cfg = SMALL
+    imgs = [photo("coffee", (cfg.width, cfg.height)), photo("astronaut", (cfg.width, cfg.height))]
+    gs = [pipeline.run(im, cfg) for im in imgs]
+    n = cfg.width * cfg.height
+    feats = np.concatenate([g.features for g in gs])
+    frames = [0] * len(gs[0].features) + [1] * len(gs[1].features)
+    # frame 0's features early in frame 1, frame 1's after it
+    t = np.r_[20 * n + 10 + np.arange(len(gs[0].features)), 40 * n + 10 + np.arange(len(gs[1].features))]
+    got, st = run_engine(cfg, [g.orimag for g in gs], feats, t, frames=frames, gap=20)
+    want = np.concatenate([gd.descriptor_records(g.orimag, g.features, cfg) for g in gs])
+    from golden.features import sort_descriptors
+    assert len(gs[0].features) and len(gs[1].features)
+    assert np.array_equal(got, sort_descriptors(want))
+    assert st["dropped_late"] == st["dropped_full"] == 0
 
 
 def test_constructor_checks():

@@ -3,6 +3,7 @@
 
 import json
 
+import numpy as np
 import pytest
 
 from sim.cli import main
@@ -60,6 +61,12 @@ def test_reproduce_quick(tmp_path, capsys):
     acc = r["accuracy"]
     assert acc["fig5: 9-bit signed"]["golden"]["features_per_frame"] > acc["fig5: 5-bit unsigned"]["golden"]["features_per_frame"]
     assert "| paper preset | golden | 0.8 |" in md
+    # the feature camera's row: descriptors made on chip, every one golden's, none dropped
+    d = r["descriptors_hw"]["photographs"]
+    assert d["rtl_equals_golden"] and d["emitted_equal_golden"] and d["dropped_full"] == d["dropped_late"] == 0
+    assert d["descriptors_per_s"] == pytest.approx(np.mean(d["descriptors_per_frame"]) * d["fps"])
+    assert d["nios_ii_descriptors_per_s"] == pytest.approx(1 / 11.7e-3)
+    assert "## Descriptors in hardware" in md
     for png in ("fifo.png", "matches.png", "dog_octave0.png", "ablations.png"):
         assert (out / png).stat().st_size > 1000
 

@@ -94,8 +94,15 @@ def measure_descriptors(cfg: SiftConfig, frames, label: str) -> dict:
     r = run_frames(frames, cfg, backend="verilator", descriptors=True)
     if r.stop_reason != "done":
         raise UserError(f"simulation stopped early ({r.stop_reason})")
-    checks = compare(r, golden_frames(frames, cfg, r))
+    gold = golden_frames(frames, cfg, r)
+    checks = compare(r, gold)
     n = [len(d) for d in r.descriptors]
+    # with drops the frame differs from golden's; what did come out must still be golden's, byte for byte
+    from golden.descriptor_int import descriptor_records
+    emitted_ok = True
+    for k, g in enumerate(gold):
+        want = {d.tobytes() for d in descriptor_records(g.orimag, g.features, cfg)}
+        emitted_ok &= all(d.tobytes() in want for d in r.descriptors[k])
     st = r.desc_status
     return {"frames": label, "width": cfg.width, "height": cfg.height, "features_per_frame": [len(f) for f in r.features],
             "descriptors_per_frame": n, "fps": r.fps, "descriptors_per_s": float(np.mean(n) * r.fps),
@@ -105,7 +112,7 @@ def measure_descriptors(cfg: SiftConfig, frames, label: str) -> dict:
             "us_per_descriptor": r.desc_cycles["work_per_descriptor"] / cfg.orimag_hz * 1e6,
             "dropped_full": st["dropped_full"], "dropped_late": st["dropped_late"], "queue_max": st["queue_max"],
             "camera_overruns": int(sum(r.camera_lost)), "fifo_dropped": r.fifo_dropped,
-            "rtl_equals_golden": all(c["matches_golden"] for c in checks)}
+            "rtl_equals_golden": all(c["matches_golden"] for c in checks), "emitted_equal_golden": bool(emitted_ok)}
 
 
 def reproduce(out, quick: bool = False, workers: int = 1, quiet: bool = False, hd: bool = False,
