@@ -104,6 +104,7 @@ from __future__ import annotations
 
 import functools
 import math
+import sys
 from fractions import Fraction
 
 import numpy as np
@@ -264,6 +265,7 @@ def _tables(region, subregions, desc_bins, ori_sigma, desc_sigma, spacing, scale
     # Grid: U = 2u, V = 2v (odd integers for an even region), row-major, v outer.
     g2 = 2 * np.arange(region, dtype=np.int64) - (region - 1)
     t.g2 = g2
+    t.grid = np.stack([np.ones(region * region), np.tile(g2, region), np.repeat(g2, region)]).astype(np.float64)
     gu = g2 / 2.0
     vv, uu = np.meshgrid(gu, gu, indexing="ij")
     r2 = (uu * uu + vv * vv).ravel()
@@ -343,21 +345,29 @@ def _step(d, t):
 class _Image:
     """One octave's OriMag images, padded by ``pad`` (magnitude with zeros, orientation with its edge),
     flattened. For the bilinear sample at top-left pixel ``p`` the model packs the 2 x 2 magnitudes in
-    two words, ``top[p] = m[p] + m[p+1] << 32`` and ``dif[p] = (m[p+W] + m[p+W+1] << 32) - top[p]``, so
-    that two gathers and a few int64 operations give the two column lerps at once (see :func:`bilinear`,
-    the plain formula, which the tests check it against): a model speed-up, the same integers."""
+    two words of two ``lane``-bit lanes, ``top[p] = (m[p] + m[p+1] << lane) << BIL_FRAC`` and ``dif[p] =
+    (m[p+W] + m[p+W+1] << lane) - (m[p] + m[p+1] << lane)``, so that two gathers and a few word
+    operations give the two column lerps ``m K + (m' - m) fy`` at once (see :func:`bilinear`, the plain
+    formula, which the tests check it against): a model speed-up, the same integers. Each lane's lerp
+    lies in ``0 .. max(m) K``, so the packed result is non-negative and below the word size and the
+    unsigned (modular) word arithmetic gives it exactly: 16-bit lanes in uint32 when ``max(m) K <
+    2**16`` (every 10-bit magnitude: 1023 * 64 < 2**16), else 32-bit lanes in uint64. The orientation
+    codes are kept as ``intp``, ready to index the accumulators."""
 
     def __init__(self, mag, ori, pad):
-        m = np.pad(np.asarray(mag, dtype=np.int64), pad)
+        mag = np.asarray(mag)
+        self.lane = 16 if mag.size == 0 or int(mag.max()) << BIL_FRAC < 1 << 16 else 32
+        m = np.pad(mag.astype(np.uint32 if self.lane == 16 else np.uint64), pad)
+        self.mask = (1 << self.lane) - 1
         self.stride = m.shape[1]
         self.mag = m.ravel()
-        self.ori = np.pad(np.asarray(ori, dtype=np.int64), pad, mode="edge").ravel()
+        self.ori = np.pad(np.asarray(ori, dtype=np.intp), pad, mode="edge").ravel()
         top = m.copy()
-        top[:, :-1] += m[:, 1:] << 32
+        top[:, :-1] += m[:, 1:] << self.lane
         bot = np.zeros_like(m)
         bot[:-1] = top[1:]
-        self.top = top.ravel()
-        self.dif = (bot - top).ravel()
+        self.dif = (bot - top).ravel()                # modular: negative lane differences wrap
+        self.top = (top << BIL_FRAC).ravel()
 
 
 def _images(orimag, t):
@@ -387,16 +397,18 @@ def bilinear(m00, m01, m10, m11, fx, fy):
 
 def _lerp(img: _Image, i00, fx, fy):
     """Bilinear magnitude (:func:`bilinear`, Q.2 BIL_FRAC) from the packed words at top-left index ``i00``
-    (fx, fy: Q.BIL_FRAC fractions; broadcastable)."""
-    # Two 32-bit lanes: left column m00 K + (m10 - m00) fy, right column likewise (< 594 K < 2**16).
-    v = (np.take(img.top, i00) << BIL_FRAC) + np.take(img.dif, i00) * fy
-    return (v & _M32) * (_K - fx) + (v >> 32) * fx
+    (fx, fy: Q.BIL_FRAC fractions; broadcastable), in the image's word type."""
+    dt = img.top.dtype
+    fx, fy = np.asarray(fx).astype(dt, copy=False), np.asarray(fy).astype(dt, copy=False)
+    # Two lanes: left column m00 K + (m10 - m00) fy, right column likewise (each < 2**lane, see _Image).
+    v = np.take(img.top, i00) + np.take(img.dif, i00) * fy
+    return (v & img.mask) * (_K - fx) + (v >> img.lane) * fx
 
 
 def _sample(img: _Image, px, py, p):
-    """Magnitude (Q.2 BIL_FRAC, exact bilinear) and orientation code (nearest pixel) at the Q.POS_FRAC
-    positions ``px, py`` (int32, any broadcastable shapes), which already include the image padding and
-    the Q.BIL_FRAC rounding half ``_HALF_BIL``."""
+    """Magnitude (Q.2 BIL_FRAC, exact bilinear, in the image's word type) and orientation code (nearest
+    pixel, intp) at the Q.POS_FRAC positions ``px, py`` (int32, any broadcastable shapes), which already
+    include the image padding and the Q.BIL_FRAC rounding half ``_HALF_BIL``."""
     st = img.stride
     near = ((py + _NEAR) >> POS_FRAC) * st + ((px + _NEAR) >> POS_FRAC)
     b = np.take(img.ori, near)
@@ -405,7 +417,20 @@ def _sample(img: _Image, px, py, p):
     sh = POS_FRAC - BIL_FRAC
     xr, yr = px >> sh, py >> sh                       # Q.BIL_FRAC, rounded (half folded in)
     i00 = (yr >> BIL_FRAC) * st + (xr >> BIL_FRAC)
-    return _lerp(img, i00, (xr & (_K - 1)).astype(np.int64), (yr & (_K - 1)).astype(np.int64)), b
+    dt = img.top.dtype
+    return _lerp(img, i00, (xr & (_K - 1)).astype(dt), (yr & (_K - 1)).astype(dt)), b
+
+
+def _positions(cx, cy, A, B, t):
+    """Q.POS_FRAC sample positions (int32, (k, R*R), row-major): ``x = cx + A U - B V``, ``y = cy + B U +
+    A V`` for the grid's ``U, V`` (``A = s, B = 0``: the axis-aligned grid). Evaluated as one float64
+    matrix product: exact, every product and sum is an integer below 2**26 (positions < 2**24)."""
+    k = len(cx)
+    M = np.empty((2 * k, 3))
+    M[:k, 0], M[:k, 1], M[:k, 2] = cx, A, -B
+    M[k:, 0], M[k:, 1], M[k:, 2] = cy, B, A
+    xy = (M @ t.grid).astype(np.int32)
+    return xy[:k], xy[k:]
 
 
 def _per_octave(feats, fn):
@@ -445,19 +470,16 @@ def _histograms(orimag, feats, cfg, p, t, images):
     cx, cy, d = _centres(feats, cfg)
     s = _step(d, t)
     off = (t.pad << POS_FRAC) + _HALF_BIL
-    cx, cy = (cx + off).astype(np.int32), (cy + off).astype(np.int32)
+    cx, cy = cx + off, cy + off
     sh = 2 * BIL_FRAC + GAUSS_FRAC - W_FRAC
-    g = t.g_ori.astype(np.int64).reshape(p.region, p.region)
-    g2 = t.g2.astype(np.int32)
-    s = s.astype(np.int32)
+    g = t.g_ori.astype(np.uint32)                                     # the product m g is below 2**30
 
     def fill(o, idx):
         img = images(o)
         k = len(idx)
-        sU = s[idx, None] * g2[None, :]                              # axis-aligned grid: separable
-        m, b = _sample(img, (cx[idx, None] + sU)[:, None, :], (cy[idx, None] + sU)[:, :, None], p)
-        w = (m * g + (1 << (sh - 1))) >> sh
-        flat = b + (np.arange(k, dtype=np.intp) * nb)[:, None, None]
+        m, b = _sample(img, *_positions(cx[idx], cy[idx], s[idx], 0, t), p)     # axis-aligned grid
+        w = ((m * g + (1 << (sh - 1))) >> sh).astype(np.int64)
+        flat = b + (np.arange(k, dtype=np.intp) * nb)[:, None]
         h = np.zeros(k * nb, dtype=np.int64)                          # 22 bits: 256 samples of 14 bits
         np.add.at(h, flat.ravel(), w.ravel())
         hist[idx] = h.reshape(k, nb)
@@ -525,28 +547,52 @@ def normalise(h, p: DescriptorParams = DEFAULT_PARAMS):
     return np.minimum(v, 255).astype(np.uint8)
 
 
-def _orientation_tables(theta, t):
-    """Per descriptor and OriMag code b: the packed orientation weights ``F = fo << 32 | (2**ORI_FRAC -
-    fo)`` (``w F`` = both weighted contributions, one per 32-bit lane) and the first bin ``o0``."""
-    nb = t.nb
-    osh = ANGLE_BITS - (nb.bit_length() - 1) - ORI_FRAC
+def _relative_orientation(theta, t):
+    """``rel`` (int64, (n, codes)): each OriMag code's angle relative to the descriptor's ``theta`` in
+    Q.ORI_FRAC descriptor bins, 0 .. nb << ORI_FRAC (bin ``o0 = rel >> ORI_FRAC mod nb``, weight ``fo =
+    rel mod 2**ORI_FRAC`` to ``o0 + 1``)."""
+    osh = ANGLE_BITS - (t.nb.bit_length() - 1) - ORI_FRAC
     rel = (t.code_angle[None, :].astype(np.int64) - theta[:, None]) & ((1 << ANGLE_BITS) - 1)
-    rel = _round_shift(rel, osh)                          # Q.ORI_FRAC descriptor bins, 0 .. nb << ORI_FRAC
-    o0 = (rel >> ORI_FRAC) & (nb - 1)
-    fo = rel & ((1 << ORI_FRAC) - 1)
-    return (fo << 32) | ((1 << ORI_FRAC) - fo), o0.astype(np.intp)
+    return _round_shift(rel, osh)
+
+
+@functools.lru_cache(maxsize=None)
+def _orientation_weight_rom(nb: int) -> np.ndarray:
+    """Row ``rel`` (0 .. nb << ORI_FRAC): the orientation weights of a sample at ``rel`` in the ``nb``
+    descriptor bins, ``2**ORI_FRAC - fo`` to ``o0`` and ``fo`` to ``o0 + 1`` (float64, small integers)."""
+    rel = np.arange((nb << ORI_FRAC) + 1)
+    o0, fo = (rel >> ORI_FRAC) & (nb - 1), rel & ((1 << ORI_FRAC) - 1)
+    W = np.zeros((len(rel), nb))
+    W[rel, o0] = (1 << ORI_FRAC) - fo
+    W[rel, (o0 + 1) & (nb - 1)] += fo
+    return W
+
+
+#: Which uint32 half of an int64 is its low 32-bit lane (the byte order of this machine).
+_LO = 0 if sys.byteorder == "little" else 1
 
 
 def histograms(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFAULT_PARAMS, theta=None,
                _images_=None):
     """``(theta, raw)``: 16-bit angles (int64) and the raw integer descriptor histograms (int64, (n, 128),
     units Q.W_FRAC x Q.ORI_FRAC x 1/8 x 1/8, row-major over sub-regions then orientation) of ``feats``;
-    ``theta`` (16-bit angles, one per feature) skips the orientation histogram."""
+    ``theta`` (16-bit angles, one per feature) skips the orientation histogram.
+
+    Evaluated in an order the datapath does not use, with the same integers (all sums of non-negative
+    integers, so any order gives them): per descriptor, first ``H[y, x, b]``, the spatially weighted
+    sum of ``w`` over the samples of OriMag code ``b`` in sub-region (y, x), then ``raw[y, x, o] = sum_b
+    H[y, x, b] W[b, o]`` with ``W`` the code's two orientation weights (:func:`_orientation_weights`,
+    which depend only on the descriptor and the code). ``H`` is gathered with the two y weights of a
+    sample in the two 32-bit lanes of one int64 (lane 0 to the sub-region of the row's block, lane 1
+    to the one before; each lane is at most the sub-region's total, < ``t.lane_bound`` / 2**ORI_FRAC,
+    so no carry crosses lanes), one scatter-add per sample and x side. The product with ``W`` is a
+    float64 matrix product: exact, since every product and partial sum is a non-negative integer at
+    most the bin's final value, < ``t.lane_bound`` < 2**32 < 2**53."""
     p = params
     feats = np.asarray(feats)
     n = len(feats)
     t = tables(cfg, p)
-    ns, nbins = t.ns, t.nb
+    ns, nbins, nc = t.ns, t.nb, t.code_angle.size
     nd = ns * ns * nbins
     images = _images_ or _images(orimag, t)
     if theta is None:
@@ -556,59 +602,41 @@ def histograms(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFAUL
         return theta, np.zeros((0, nd), dtype=np.int64)
     cx, cy, d = _centres(feats, cfg)
     off = (t.pad << POS_FRAC) + _HALF_BIL
-    cx, cy = (cx + off).astype(np.int32), (cy + off).astype(np.int32)
+    cx, cy = cx + off, cy + off
     s = _step(d, t)
     ti = _round_shift(theta, ANGLE_BITS - TRIG_INDEX_BITS) & ((1 << TRIG_INDEX_BITS) - 1)
-    A = _round_shift(s * t.cos[ti], TRIG_FRAC).astype(np.int32)
-    B = _round_shift(s * t.sin[ti], TRIG_FRAC).astype(np.int32)
-    F, O0 = _orientation_tables(theta, t)
-    R = p.region
+    A = _round_shift(s * t.cos[ti], TRIG_FRAC)
+    B = _round_shift(s * t.sin[ti], TRIG_FRAC)
+    rel = _relative_orientation(theta, t)
     sh = 2 * BIL_FRAC + GAUSS_FRAC - W_FRAC
-    g = t.g_desc.astype(np.int64).reshape(R, R)
-    g2 = t.g2.astype(np.int32)
-    cell = t.cell
-    # Per grid column: x weight to the sub-region of its block (2t+1) and to the one before (2 cell - (2t+1)),
-    # in units of 1/(2 cell); a corner outside the 4 x 4 grid gets weight 0 (and a harmless index).
-    blk = t.blk
-    wr = np.where(blk < ns, t.xw, 0).astype(np.int64)[None, None, :]
-    wl = np.where(blk >= 1, 2 * cell - t.xw, 0).astype(np.int64)[None, None, :]
+    g = t.g_desc.astype(np.uint32)                                    # the product m g is below 2**30
+    cell, R = t.cell, p.region
+    # Grid row / column j gives t.xw[j] (in units of 1/(2 cell)) to the sub-region of its block blk[j]
+    # and 2 cell - t.xw[j] to blk[j] - 1; a side outside the 4 x 4 grid gets weight 0 (x, with a
+    # harmless index) or falls in a dropped lane (y: lane 0 of block ns, lane 1 of block 0).
+    blk, xw = t.blk, t.xw.astype(np.int64)
+    wy = xw + ((2 * cell - xw) << 32)                                     # per row, both lanes
+    wr, wl = np.where(blk < ns, xw, 0), np.where(blk >= 1, 2 * cell - xw, 0)
+    P = np.stack([wy[:, None] * wr[None, :], wy[:, None] * wl[None, :]]).reshape(2, R * R)
+    # Accumulator layout per descriptor: (row block 0..ns, x sub-region, code); index per sample.
+    nacc = (ns + 1) * ns * nc
     cr, cl = np.minimum(blk, ns - 1), np.maximum(blk - 1, 0)
-    # Columns with a right / left sub-region (the others have weight 0 there and are skipped).
-    rcols = slice(0, int(np.count_nonzero(blk < ns)))
-    lcols = slice(int(np.count_nonzero(blk < 1)), R)
-    rows_i = np.arange(R)[:, None]
-    # Index of (row, x sub-region, orientation 0) in one descriptor's row accumulator, per sample.
-    base_r = ((rows_i * ns + cr[None, :]) * nbins).astype(np.intp)[None]
-    base_l = ((rows_i * ns + cl[None, :]) * nbins).astype(np.intp)[None]
-    # y weights as a (ns, R) matrix: row r gives (2t+1) to the sub-region of its block, the rest to the
-    # one before (the same rule as the columns).
-    wy = t.wy.astype(np.uint64)
+    C = np.stack([(blk[:, None] * ns + cr[None, :]) * nc, (blk[:, None] * ns + cl[None, :]) * nc]).reshape(2, R * R)
+    C = C[None].astype(np.intp) + (np.arange(min(n, _CHUNK), dtype=np.intp) * nacc)[:, None, None]
+    W = _orientation_weight_rom(nbins)
     raw = np.zeros((n, nd), dtype=np.int64)
-    nrow = R * ns * nbins
 
     def fill(o, idx):
         img = images(o)
         k = len(idx)
-        AU, BU = A[idx, None] * g2[None, :], B[idx, None] * g2[None, :]     # (k, R): by column / by row
-        px = (cx[idx, None] + AU)[:, None, :] - BU[:, :, None]
-        py = (cy[idx, None] + BU)[:, None, :] + AU[:, :, None]
-        m, b = _sample(img, px, py, p)
-        w = (m * g + (1 << (sh - 1))) >> sh                                 # Q.W_FRAC
-        ib = b + (np.arange(k, dtype=np.intp) * t.code_angle.size)[:, None, None]
-        pk = w * np.take(F[idx], ib)
-        # Accumulator index of (row, x sub-region, orientation bin o0) of each sample.
-        g0 = np.take(O0[idx] + (np.arange(k, dtype=np.intp) * nrow)[:, None], ib)
-        acc = np.zeros(k * nrow, dtype=np.int64)
-        np.add.at(acc, (base_r[..., rcols] + g0[..., rcols]).ravel(), (pk[..., rcols] * wr[..., rcols]).ravel())
-        np.add.at(acc, (base_l[..., lcols] + g0[..., lcols]).ravel(), (pk[..., lcols] * wl[..., lcols]).ravel())
-        # y: the packed rows times the (ns, R) weights, modulo 2**64 (every lane of a sub-region stays
-        # below ``t.lane_bound`` < 2**32, so no carry crosses lanes and the lanes come out exact), then
-        # unpacked: bin o = w0 of o0 = o + w1 of o0 = o - 1.
-        cells = np.matmul(wy, acc.view(np.uint64).reshape(k, R, ns * nbins)).reshape(k, ns * ns, nbins)
-        lo, hi = (cells & np.uint64(_M32)).astype(np.int64), (cells >> np.uint64(32)).astype(np.int64)
-        lo[:, :, 1:] += hi[:, :, :-1]
-        lo[:, :, 0] += hi[:, :, -1]
-        raw[idx] = lo.reshape(k, nd)
+        m, b = _sample(img, *_positions(cx[idx], cy[idx], A[idx], B[idx], t), p)
+        w = ((m * g + (1 << (sh - 1))) >> sh).astype(np.int64)               # Q.W_FRAC
+        acc = np.zeros(k * nacc, dtype=np.int64)
+        np.add.at(acc, (b[:, None] + C[:k]).ravel(), (w[:, None] * P).ravel())
+        # Unpack (the lanes are the two uint32 halves): H[y] = lane 0 of block y + lane 1 of block y + 1.
+        a = acc.view(np.uint32).reshape(k, ns + 1, ns * nc, 2)
+        H = (a[:, :ns, :, _LO] + a[:, 1:, :, 1 - _LO]).astype(np.float64)
+        raw[idx] = np.matmul(H.reshape(k, ns * ns, nc), W[rel[idx]]).reshape(k, nd)
 
     _per_octave(feats, fill)
     return theta, raw
