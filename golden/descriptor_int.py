@@ -114,7 +114,7 @@ from .descriptor_params import DEFAULT_PARAMS, DescriptorParams
 
 __all__ = ["STEP_FRAC", "ANGLE_BITS", "TRIG_FRAC", "TRIG_INDEX_BITS", "POS_FRAC", "BIL_FRAC", "GAUSS_FRAC",
            "W_FRAC", "OFF_FRAC", "ORI_FRAC", "HIST_BITS", "RECIP_BITS", "CLAMP_FRAC",
-           "isqrt", "udiv", "udiv_restoring", "bit_length", "round_sqrt_byte", "bilinear", "angle_to_rad", "tables",
+           "isqrt", "isqrt_fast", "udiv", "udiv_restoring", "bit_length", "round_sqrt_byte", "bilinear", "angle_to_rad", "tables",
            "dominant_orientation", "orientations", "histograms", "normalise", "describe", "descriptors", "descriptor_records"]
 
 STEP_FRAC = 14        #: region step s, unsigned Q.14 octave pixels per grid unit
@@ -164,6 +164,24 @@ def isqrt(x, bits: int = 62) -> np.ndarray:
         res = np.where(ge, (res >> 1) + bit, res >> 1)
         bit >>= 2
     return res
+
+
+def isqrt_fast(x, bits: int = 62) -> np.ndarray:
+    """:func:`isqrt` (same preconditions, checked) as the model evaluates it: below ``2**52`` the float64
+    square root of the exactly represented ``x``, floored and corrected by one integer step either way
+    (its error is far below 1), which the tests check equal to the digit-by-digit unit."""
+    bits += bits & 1
+    if bits > 52:
+        return isqrt(x, bits)
+    x = np.asarray(x, dtype=np.int64)
+    if np.any(x < 0):
+        raise ValueError("isqrt of a negative number")
+    if np.any(x >> bits):
+        raise ValueError(f"isqrt input exceeds {bits} bits")
+    r = np.floor(np.sqrt(x.astype(np.float64))).astype(np.int64)
+    r -= r * r > x
+    r += (r + 1) * (r + 1) <= x
+    return r
 
 
 def udiv_restoring(n, d, qbits: int) -> np.ndarray:
@@ -352,22 +370,24 @@ class _Image:
     lies in ``0 .. max(m) K``, so the packed result is non-negative and below the word size and the
     unsigned (modular) word arithmetic gives it exactly: 16-bit lanes in uint32 when ``max(m) K <
     2**16`` (every 10-bit magnitude: 1023 * 64 < 2**16), else 32-bit lanes in uint64. The orientation
-    codes are kept as ``intp``, ready to index the accumulators."""
+    codes are kept as uint8 (a smaller image to gather from)."""
 
     def __init__(self, mag, ori, pad):
-        mag = np.asarray(mag)
+        mag, ori = np.asarray(mag), np.asarray(ori)
         self.lane = 16 if mag.size == 0 or int(mag.max()) << BIL_FRAC < 1 << 16 else 32
         m = np.pad(mag.astype(np.uint32 if self.lane == 16 else np.uint64), pad)
         self.mask = (1 << self.lane) - 1
         self.stride = m.shape[1]
         self.mag = m.ravel()
-        self.ori = np.pad(np.asarray(ori, dtype=np.intp), pad, mode="edge").ravel()
-        top = m.copy()
-        top[:, :-1] += m[:, 1:] << self.lane
-        bot = np.zeros_like(m)
-        bot[:-1] = top[1:]
-        self.dif = (bot - top).ravel()                # modular: negative lane differences wrap
-        self.top = (top << BIL_FRAC).ravel()
+        small = ori.size == 0 or (ori.min() >= 0 and ori.max() < 256)
+        self.ori = np.pad(ori.astype(np.uint8 if small else np.intp), pad, mode="edge").ravel()
+        top = m.copy()                                # m[p] + m[p+1] << lane, then the difference
+        top[:, :-1] += m[:, 1:] << self.lane          # of the row below, modular: negative lane
+        dif = np.empty_like(top)                      # differences wrap
+        np.subtract(top[1:], top[:-1], out=dif[:-1])
+        np.negative(top[-1], out=dif[-1])
+        top <<= BIL_FRAC
+        self.top, self.dif = top.ravel(), dif.ravel()
 
 
 def _images(orimag, t):
@@ -528,8 +548,8 @@ def normalise(h, p: DescriptorParams = DEFAULT_PARAMS):
     point, clamp, RootSIFT (or plain L2 with ``root=False``) as the module docstring says."""
     e = np.maximum(bit_length(h.max(axis=1)) - HIST_BITS, 0)
     h = h >> e[:, None]
-    S = (h * h).sum(axis=1)
-    nrm = isqrt(S, 2 * HIST_BITS + 8)
+    S = np.einsum("ij,ij->i", h, h)
+    nrm = isqrt_fast(S, 2 * HIST_BITS + 8)
     cq = int(round(p.clamp * (1 << CLAMP_FRAC)))
     T = _round_shift(nrm * cq, CLAMP_FRAC)
     c = np.minimum(h, T[:, None])
@@ -540,7 +560,7 @@ def normalise(h, p: DescriptorParams = DEFAULT_PARAMS):
         R = np.where(ok, udiv(np.where(ok, 1 << RECIP_BITS, 0), np.where(ok, L1, 1), RECIP_BITS + 1), 0)
         q = (c * R[:, None]) >> (RECIP_BITS - 2 * qb)
         return round_sqrt_byte(q)
-    N = isqrt((c * c).sum(axis=1), 2 * HIST_BITS + 8)
+    N = isqrt_fast(np.einsum("ij,ij->i", c, c), 2 * HIST_BITS + 8)
     ok = N > 0
     R = np.where(ok, udiv(np.where(ok, 1 << RECIP_BITS, 0), np.where(ok, N, 1), RECIP_BITS + 1), 0)
     v = (((c * R[:, None]) >> (RECIP_BITS - qb - 1)) + 1) >> 1
@@ -636,7 +656,7 @@ def histograms(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFAUL
         # Unpack (the lanes are the two uint32 halves): H[y] = lane 0 of block y + lane 1 of block y + 1.
         a = acc.view(np.uint32).reshape(k, ns + 1, ns * nc, 2)
         H = (a[:, :ns, :, _LO] + a[:, 1:, :, 1 - _LO]).astype(np.float64)
-        raw[idx] = np.matmul(H.reshape(k, ns * ns, nc), W[rel[idx]]).reshape(k, nd)
+        raw[idx] = np.matmul(H.reshape(k, ns * ns, nc), np.take(W, rel[idx], axis=0)).reshape(k, nd)
 
     _per_octave(feats, fill)
     return theta, raw

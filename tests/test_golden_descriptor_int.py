@@ -107,6 +107,22 @@ def test_isqrt_exact():
         di.isqrt(np.array([1 << 48]), 48)
 
 
+def test_isqrt_fast_equals_digit_by_digit():
+    """The model's float-seeded square root (:func:`isqrt_fast`, used by ``normalise``) equals the
+    digit-by-digit unit on random 48-bit inputs and at every perfect square boundary tried (k^2 - 1,
+    k^2, k^2 + 1 up to 2**48), with the same refusals."""
+    rng = np.random.default_rng(6)
+    k = np.r_[np.arange(1, 3000), rng.integers(1, 1 << 24, 20000), (1 << 24) - 1]
+    y = np.r_[0, rng.integers(0, 1 << 48, 20000), k * k - 1, k * k, k * k + 1, (1 << 48) - 1]
+    y = y[y < 1 << 48]
+    assert np.array_equal(di.isqrt_fast(y, 48), di.isqrt(y, 48))
+    assert np.array_equal(di.isqrt_fast(y[:5000], 62), di.isqrt(y[:5000], 62))      # above 52 bits: the unit
+    with pytest.raises(ValueError):
+        di.isqrt_fast(np.array([1 << 48]), 48)
+    with pytest.raises(ValueError):
+        di.isqrt_fast(np.array([-1]), 48)
+
+
 def test_divider_exact():
     """The restoring divider equals floor division exhaustively over 8-bit quotients of 12-bit
     numerators and on random operands of the widths used (the 45-bit reciprocal, the peak offset);
