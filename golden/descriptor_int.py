@@ -92,9 +92,15 @@ the float bytes (tests/test_golden_descriptor_int.py) and by what a datapath nat
   ``min(255, ((c R >> 35) + 1) >> 1)`` = ``round(512 c / N)``.
 
 The model evaluates some of this faster than the datapath would, with the same integers (each checked
-by a test): the dividers as numpy floor division, the byte as a table of :func:`round_sqrt_byte`, the
-bilinear on two packed words per pixel, and the descriptor accumulation with both orientation weights
-of a sample in the two 32-bit lanes of one int64 (the lane bound above keeps the lanes apart).
+by a test): the dividers as numpy floor division; the square roots as :func:`isqrt_fast` (the float64
+root of the exact input, corrected by one integer step); the byte as a table of
+:func:`round_sqrt_byte`; the bilinear on two packed words per pixel (16-bit lanes in a uint32 for
+10-bit magnitudes, :class:`_Image`); the sample positions as one float64 matrix product (integers
+far below 2**53: exact); and the descriptor histogram summed in another order (integer sums of
+non-negative terms: any order gives them, see :func:`histograms`): per OriMag code first, with both y
+weights of a sample in the two 32-bit lanes of one int64 (each lane below the lane bound above), then
+one float64 matrix product per descriptor with the codes' orientation weights (a ROM indexed by the
+relative angle; every product and partial sum an integer below the lane bound < 2**32 < 2**53: exact).
 
 Vectorised over features: per octave and chunk of descriptors, numpy arrays of shape (n, 256);
 the only Python loops run over octaves, chunks and the bits of the dividers / square roots.
@@ -427,7 +433,7 @@ def _lerp(img: _Image, i00, fx, fy):
 
 def _sample(img: _Image, px, py, p):
     """Magnitude (Q.2 BIL_FRAC, exact bilinear, in the image's word type) and orientation code (nearest
-    pixel, intp) at the Q.POS_FRAC positions ``px, py`` (int32, any broadcastable shapes), which already
+    pixel, uint8) at the Q.POS_FRAC positions ``px, py`` (int32, any broadcastable shapes), which already
     include the image padding and the Q.BIL_FRAC rounding half ``_HALF_BIL``."""
     st = img.stride
     near = ((py + _NEAR) >> POS_FRAC) * st + ((px + _NEAR) >> POS_FRAC)
@@ -437,14 +443,16 @@ def _sample(img: _Image, px, py, p):
     sh = POS_FRAC - BIL_FRAC
     xr, yr = px >> sh, py >> sh                       # Q.BIL_FRAC, rounded (half folded in)
     i00 = (yr >> BIL_FRAC) * st + (xr >> BIL_FRAC)
-    dt = img.top.dtype
-    return _lerp(img, i00, (xr & (_K - 1)).astype(dt), (yr & (_K - 1)).astype(dt)), b
+    fx, fy = xr & (_K - 1), yr & (_K - 1)             # 0 .. K - 1: the same bits read as unsigned
+    if img.top.itemsize == fx.itemsize:
+        fx, fy = fx.view(img.top.dtype), fy.view(img.top.dtype)
+    return _lerp(img, i00, fx, fy), b
 
 
 def _positions(cx, cy, A, B, t):
     """Q.POS_FRAC sample positions (int32, (k, R*R), row-major): ``x = cx + A U - B V``, ``y = cy + B U +
     A V`` for the grid's ``U, V`` (``A = s, B = 0``: the axis-aligned grid). Evaluated as one float64
-    matrix product: exact, every product and sum is an integer below 2**26 (positions < 2**24)."""
+    matrix product: exact, every product and sum is an integer far below 2**53 (int32 positions)."""
     k = len(cx)
     M = np.empty((2 * k, 3))
     M[:k, 0], M[:k, 1], M[:k, 2] = cx, A, -B

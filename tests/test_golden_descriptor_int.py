@@ -169,6 +169,22 @@ def test_packed_bilinear_equals_formula():
     assert np.array_equal(got, want)
 
 
+def test_packed_bilinear_wide_magnitudes_equal_formula():
+    """Magnitudes too wide for the model's 16-bit lanes (here up to 2**20) take its 32-bit-lane words
+    and still equal the plain formula; 10-bit magnitudes take the 16-bit lanes."""
+    rng = np.random.default_rng(7)
+    mag = rng.integers(0, 1 << 20, (17, 19))
+    mag[0, 0] = (1 << 20) - 1
+    img = di._Image(mag, np.zeros_like(mag), 2)
+    assert img.lane == 32 and di._Image(np.full((3, 3), 1023), np.zeros((3, 3), int), 2).lane == 16
+    mp = np.pad(mag, 2)
+    y0, x0 = rng.integers(0, mp.shape[0] - 1, 3000), rng.integers(0, mp.shape[1] - 1, 3000)
+    fx, fy = rng.integers(0, 64, 3000), rng.integers(0, 64, 3000)
+    got = di._lerp(img, y0 * img.stride + x0, fx, fy)
+    want = di.bilinear(mp[y0, x0], mp[y0, x0 + 1], mp[y0 + 1, x0], mp[y0 + 1, x0 + 1], fx, fy)
+    assert np.array_equal(got, want)
+
+
 def test_lane_bound_holds():
     """Every 32-bit lane of the packed descriptor accumulator stays below 2**32 for any 10-bit
     magnitude (the table build refuses a format where it would not)."""
