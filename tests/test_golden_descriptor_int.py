@@ -107,6 +107,22 @@ def test_isqrt_exact():
         di.isqrt(np.array([1 << 48]), 48)
 
 
+def test_isqrt_fast_equals_digit_by_digit():
+    """The model's float-seeded square root (:func:`isqrt_fast`, used by ``normalise``) equals the
+    digit-by-digit unit on random 48-bit inputs and at every perfect square boundary tried (k^2 - 1,
+    k^2, k^2 + 1 up to 2**48), with the same refusals."""
+    rng = np.random.default_rng(6)
+    k = np.r_[np.arange(1, 3000), rng.integers(1, 1 << 24, 20000), (1 << 24) - 1]
+    y = np.r_[0, rng.integers(0, 1 << 48, 20000), k * k - 1, k * k, k * k + 1, (1 << 48) - 1]
+    y = y[y < 1 << 48]
+    assert np.array_equal(di.isqrt_fast(y, 48), di.isqrt(y, 48))
+    assert np.array_equal(di.isqrt_fast(y[:5000], 62), di.isqrt(y[:5000], 62))      # above 52 bits: the unit
+    with pytest.raises(ValueError):
+        di.isqrt_fast(np.array([1 << 48]), 48)
+    with pytest.raises(ValueError):
+        di.isqrt_fast(np.array([-1]), 48)
+
+
 def test_divider_exact():
     """The restoring divider equals floor division exhaustively over 8-bit quotients of 12-bit
     numerators and on random operands of the widths used (the 45-bit reciprocal, the peak offset);
@@ -148,6 +164,22 @@ def test_packed_bilinear_equals_formula():
     mp = np.pad(mag, 3)
     y0, x0 = rng.integers(0, mp.shape[0] - 1, 5000), rng.integers(0, mp.shape[1] - 1, 5000)
     fx, fy = rng.integers(0, 64, 5000), rng.integers(0, 64, 5000)
+    got = di._lerp(img, y0 * img.stride + x0, fx, fy)
+    want = di.bilinear(mp[y0, x0], mp[y0, x0 + 1], mp[y0 + 1, x0], mp[y0 + 1, x0 + 1], fx, fy)
+    assert np.array_equal(got, want)
+
+
+def test_packed_bilinear_wide_magnitudes_equal_formula():
+    """Magnitudes too wide for the model's 16-bit lanes (here up to 2**20) take its 32-bit-lane words
+    and still equal the plain formula; 10-bit magnitudes take the 16-bit lanes."""
+    rng = np.random.default_rng(7)
+    mag = rng.integers(0, 1 << 20, (17, 19))
+    mag[0, 0] = (1 << 20) - 1
+    img = di._Image(mag, np.zeros_like(mag), 2)
+    assert img.lane == 32 and di._Image(np.full((3, 3), 1023), np.zeros((3, 3), int), 2).lane == 16
+    mp = np.pad(mag, 2)
+    y0, x0 = rng.integers(0, mp.shape[0] - 1, 3000), rng.integers(0, mp.shape[1] - 1, 3000)
+    fx, fy = rng.integers(0, 64, 3000), rng.integers(0, 64, 3000)
     got = di._lerp(img, y0 * img.stride + x0, fx, fy)
     want = di.bilinear(mp[y0, x0], mp[y0, x0 + 1], mp[y0 + 1, x0], mp[y0 + 1, x0 + 1], fx, fy)
     assert np.array_equal(got, want)
