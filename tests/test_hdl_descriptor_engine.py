@@ -222,6 +222,25 @@ def test_two_frames_back_to_back():
     assert st["dropped_late"] == st["dropped_full"] == 0
 
 
+def test_late_rule_at_its_boundary():
+    """Drawn features of octave 0 at the rows where the late rule switches: after a whole 48x96 frame (96
+    rows written, a 64-row window, 4 guard rows) a feature is late when its first row ``y - pad`` is at
+    most 96 - 60 = 36: y = 56 (first row 36) is the last one dropped, y = 57 the first one kept."""
+    from golden.features import empty_features
+    cfg = SiftConfig(width=48, height=96)
+    g = pipeline.run(photo("coffee", (48, 96)), cfg)
+    t = gd.tables(cfg)
+    ys = np.array([54, 55, 56, 57, 58, 70])
+    f = empty_features(len(ys))
+    f["octave"], f["scale"], f["x"], f["y"] = 0, 2, 24, ys
+    n = cfg.width * cfg.height
+    got, st = run_engine(cfg, g.orimag, f, np.arange(len(f)) + n + 5)
+    late = cfg.height - (ys - t.pad) >= cfg.desc_window_rows - cfg.desc_guard_rows
+    assert list(late) == [True, True, True, False, False, False]
+    assert np.array_equal(got, gd.descriptor_records(g.orimag, f[~late], cfg))
+    assert st["dropped_late"] == 3
+
+
 def test_constructor_checks():
     from golden.descriptor_params import DescriptorParams
     with pytest.raises(ValueError, match="bilinear"):
