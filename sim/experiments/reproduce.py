@@ -149,7 +149,8 @@ def reproduce(out, quick: bool = False, workers: int = 1, quiet: bool = False, h
         abl_images, abl_transforms = PHOTOS, ["rot30", "scale0.8", "rot30+scale0.8"]
     fcfg_paper = fcfg.replace(**preset("paper"))
     steps = ["FIFO / Kp / golden check (Verilator, 5 photographs; default and paper preset)", "throughput 320x240",
-             "throughput 640x480", "accuracy and Fig. 5 / Fig. 2 (golden vs OpenCV)", "figures", "report"]
+             "throughput 640x480", "descriptors in hardware (320x240 photographs and dense frames, 640x480)",
+             "accuracy and Fig. 5 / Fig. 2 (golden vs OpenCV)", "figures", "report"]
     bar = tqdm(total=len(steps), desc="reproduce", unit="step", disable=quiet)
     timings = {}
 
@@ -194,6 +195,8 @@ def reproduce(out, quick: bool = False, workers: int = 1, quiet: bool = False, h
     done(2, t0)
 
     # 3b. the feature camera: descriptors on chip, the photographs and two dense frames at 320x240
+    step(3)
+    t0 = time.perf_counter()
     from ..io import dense_texture
     dcfg = fcfg if quick else full
     desc_hw = {"photographs": measure_descriptors(dcfg, [photo(n, dcfg.width, dcfg.height) for n in
@@ -201,10 +204,15 @@ def reproduce(out, quick: bool = False, workers: int = 1, quiet: bool = False, h
     if not quick:
         desc_hw["dense"] = measure_descriptors(full, [dense_texture(full.width, full.height, seed=s) for s in (1, 2)],
                                                "dense texture (sim.io.dense_texture, seeds 1, 2)")
+        vga = SiftConfig(**preset("vga"))
+        desc_hw["640x480"] = measure_descriptors(vga, [photo(n, vga.width, vga.height) for n in PHOTOS[:2]],
+                                                 "photographs, --preset vga")
+
+    done(3, t0)
 
     # 4. accuracy (golden model; RTL == golden checked in step 1): the default and the paper preset on the
     # test set (quick: a dev subset), golden and OpenCV at the same ratios; Fig. 5 / Fig. 2 on the dev set
-    step(3)
+    step(4)
     t0 = time.perf_counter()
     variants = [("default", full, None, acc_set, acc_images, acc_transforms),
                 ("paper preset", paper_cfg, paper_params, acc_set, acc_images, acc_transforms)]
@@ -218,10 +226,10 @@ def reproduce(out, quick: bool = False, workers: int = 1, quiet: bool = False, h
     acc = {}
     for name, res, secs in pool_map(eval_task, variants, workers):
         acc[name] = res
-    done(3, t0)
+    done(4, t0)
 
     # 5. figures: Fig. 11 (matches of one pair), Fig. 10 (DoG images)
-    step(4)
+    step(5)
     t0 = time.perf_counter()
     a = photo("coffee", full.width, full.height)
     B, H = warp(a, *TRANSFORMS["rot30+scale0.8"])
@@ -243,10 +251,10 @@ def reproduce(out, quick: bool = False, workers: int = 1, quiet: bool = False, h
     plot_bars(out / "ablations.png", [n.replace("fig5: ", "").replace("fig2: ", "") for n in labels],
               {"golden correct-match rate": [acc[n]["average"]["golden"]["by_ratio"]["0.6"]["rate"] for n in labels]},
               "Fig. 5 / Fig. 2 subset: correct-match rate at ratio 0.6 (golden model)", "rate", (0, 1))
-    done(4, t0)
+    done(5, t0)
 
     # 6. report
-    step(5)
+    step(6)
     rows = table1(full, kp, float(full.frame_clocks), sw_per_feature)
     def by_ratio(n, m, key):
         return {r: v[key] for r, v in acc[n]["average"][m]["by_ratio"].items()}
