@@ -129,14 +129,17 @@ class SiftTop(wiring.Component):
             busy_orimag += [gx.r_level != 0, self.orimag[o].valid]
         if self.with_descriptors:
             # The engine (orimag domain) taps OriMag's outputs (it is always ready) and takes every feature
-            # through a kp -> orimag FIFO; ``features`` is then a copy of what enters that FIFO (its ready
-            # is not used: the engine decides).
+            # through a kp -> orimag FIFO; ``features`` is a copy of what enters that FIFO: a feature moves
+            # when both take it (the engine's FIFO is drained every cycle; a reader of ``features`` that
+            # stalls holds Kp, as without the engine).
             m.submodules.descriptor = eng = DomainRenamer("orimag")(DescriptorEngine(cfg, self.params))
             m.submodules.feature_cdc = fc = AsyncStream(tagged_feature_layout(cfg), 16, w_domain="kp",
                                                         r_domain="orimag")
-            wiring.connect(m, kpb.o, fc.i)
             wiring.connect(m, fc.o, eng.features)
-            m.d.comb += [self.features.valid.eq(kpb.o.valid & fc.i.ready), self.features.p.eq(kpb.o.p)]
+            m.d.comb += [fc.i.p.eq(kpb.o.p), self.features.p.eq(kpb.o.p),
+                         fc.i.valid.eq(kpb.o.valid & self.features.ready),
+                         self.features.valid.eq(kpb.o.valid & fc.i.ready),
+                         kpb.o.ready.eq(fc.i.ready & self.features.ready)]
             for o in range(cfg.octaves):
                 m.d.comb += [eng.orimag[o].valid.eq(self.orimag[o].valid & self.orimag[o].ready),
                              eng.orimag[o].p.eq(self.orimag[o].p)]

@@ -215,6 +215,11 @@ LINT_WAIVERS: tuple[Waiver, ...] = (
            "FFSynchronizers of an AsyncFIFO) leaves it unused. Any other unused port is reported",
            _unused_ok),
     Waiver("DECLFILENAME", "lint runs on a temporary file whose name is not the module's"),
+    Waiver("SYNCASYNCNET", "a domain's reset (`<domain>_rst`) only: Amaranth's AsyncFIFO resets its read "
+           "side through an AsyncFFSynchronizer, so the write domain's reset is the asynchronous reset of "
+           "that synchronizer and the synchronous reset of the domain's own registers, by design (the "
+           "kp -> orimag feature FIFO of the descriptor engine); any other net is reported",
+           lambda msg, line: bool(re.fullmatch(r"(\w+_)?rst", _signal_name(msg)))),
 )
 
 _WARN = re.compile(r"^%Warning-([A-Z0-9_]+): ([^:]+):(\d+):(\d+): (.*)$")

@@ -38,7 +38,7 @@ its OriMag input is produced)::
 * **Orientations.** The 36 bins go to :class:`~.peaks.PeakFinder`, which returns the dominant angle
   and the extra peaks one at a time; each gets a descriptor pass.
 * **Normalisation.** The 128 sums go to :class:`~.normalise.Normaliser` (its own memory), so the
-  sampler goes on with the next pass while the bytes are computed; a two-entry header queue pairs each
+  sampler goes on with the next pass while the bytes are computed; a small header queue pairs each
   descriptor's bytes with its feature and angle on ``o``.
 
 Cycles per feature with ``k`` orientations: about ``2 + 256 + 7 + 36 + PeakFinder + k (4 + 256 + 7 +
@@ -367,7 +367,7 @@ class DescriptorEngine(wiring.Component):
         m.submodules.peaks = pk
         m.submodules.normaliser = nm
         hdr_lay = data.StructLayout({"feature": flay, "theta": 16})
-        hdr = fifo.SyncFIFOBuffered(width=hdr_lay.size, depth=2)
+        hdr = fifo.SyncFIFOBuffered(width=hdr_lay.size, depth=4)
         m.submodules.headers = hdr
         hv = data.View(hdr_lay, hdr.r_data)
         o_ = self.o

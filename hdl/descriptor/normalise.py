@@ -199,7 +199,11 @@ class Divider(wiring.Component):
         rem = Signal(self.dbits)
         cnt = Signal(range(qb + 1))         # steps left; step cnt brings in bit cnt - 1 of num
         r2 = Signal(self.dbits + 1)
-        m.d.comb += [r2.eq(Cat(Const(self.num << 1, qb + 1).bit_select(cnt, 1), rem)), self.ready.eq(cnt == 0)]
+        # bit cnt - 1 of the constant numerator, as a 1-bit table (a variable shift of a constant would be
+        # a wide shifter truncated to one bit)
+        nbit = Signal()
+        m.d.comb += nbit.eq(Array(Const(((self.num << 1) >> i) & 1, 1) for i in range(qb + 1))[cnt])
+        m.d.comb += [r2.eq(Cat(nbit, rem)), self.ready.eq(cnt == 0)]
         ge = r2 >= d
         with m.If(self.start):
             m.d.sync += [d.eq(self.d), rem.eq(0), self.q.eq(0), cnt.eq(qb)]
