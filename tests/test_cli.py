@@ -122,15 +122,22 @@ def test_bad_input_one_line_error_no_traceback(tmp_path, case):
     assert set(tmp_path.rglob("*")) == before     # nothing written, no temporary left behind
 
 
-def test_match_with_homography(tmp_path):
+def rotated_pair(tmp_path, degrees):
+    """The sample photograph and its rotation about the centre, as files, with the homography file:
+    ``(a, b, path_a, path_b, path_h)``."""
     import cv2
     a = cv2.imread(str(SAMPLE), 0)
-    M = cv2.getRotationMatrix2D((160, 120), 30, 1.0)
+    M = cv2.getRotationMatrix2D((160, 120), degrees, 1.0)
     b = cv2.warpAffine(a, M, (320, 240))
     pa, pb, hp = tmp_path / "a.png", tmp_path / "b.png", tmp_path / "h.txt"
     cv2.imwrite(str(pa), a)
     cv2.imwrite(str(pb), b)
     np.savetxt(hp, np.vstack([M, [0, 0, 1]]))
+    return a, b, pa, pb, hp
+
+
+def test_match_with_homography(tmp_path):
+    _, _, pa, pb, hp = rotated_pair(tmp_path, 30)
     out, png = tmp_path / "m.json", tmp_path / "m.png"
     assert main(["match", str(pa), str(pb), "--homography", str(hp), "--json", str(out), "--plot", str(png)]) == 0
     rep = json.loads(out.read_text())
@@ -199,8 +206,6 @@ def test_simulate_descriptors_json(tmp_path, capsys):
 def test_match_rtl_equals_matching_golden_int_descriptors(tmp_path):
     """``match --rtl``: the simulated hardware's descriptors matched; the pairs are exactly those of
     golden.descriptor_int's descriptors of the same two frames through the same matcher."""
-    import cv2
-
     from golden import descriptor_int as gd
     from golden.features import feature_positions
     from golden.match import match
@@ -208,13 +213,7 @@ def test_match_rtl_equals_matching_golden_int_descriptors(tmp_path):
 
     from .conftest import needs_verilator
     needs_verilator()
-    a = cv2.imread(str(SAMPLE), 0)
-    M = cv2.getRotationMatrix2D((160, 120), 20, 1.0)
-    b = cv2.warpAffine(a, M, (320, 240))
-    pa, pb, hp = tmp_path / "a.png", tmp_path / "b.png", tmp_path / "h.txt"
-    cv2.imwrite(str(pa), a)
-    cv2.imwrite(str(pb), b)
-    np.savetxt(hp, np.vstack([M, [0, 0, 1]]))
+    a, b, pa, pb, hp = rotated_pair(tmp_path, 20)
     out = tmp_path / "m.json"
     assert main(["match", str(pa), str(pb), "--homography", str(hp), "--rtl", "--json", str(out)]) == 0
     rep = json.loads(out.read_text())
