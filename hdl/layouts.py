@@ -126,17 +126,19 @@ def desc_status_layout(cfg) -> data.StructLayout:
     """The descriptor engine's monitors: features accepted into its queues, descriptors emitted,
     features dropped because their octave's queue was full (``dropped_full``, sticky ``overflow``) or
     because their rows had left the window before they could start or finish (``dropped_late``, sticky
-    ``late``), the deepest each queue has been (``queue_max``), the cycles the engine worked and the
-    fewest / most cycles one feature took (all its descriptors), all counters saturating."""
+    ``late``), the deepest each queue has been (``queue_max``), the cycles the engine worked, the
+    fewest / most cycles one feature took (all its descriptors) and one descriptor pass took (from its
+    angle to the last of its 128 sums handed to the normaliser), all counters saturating."""
     from amaranth.hdl import unsigned
     q = unsigned(max(1, cfg.desc_queue_depth.bit_length()))
     return data.StructLayout({"features": 24, "descriptors": 24, "dropped_full": 16, "dropped_late": 16,
                               "overflow": 1, "late": 1, "queue_max": data.ArrayLayout(q, cfg.octaves),
-                              "work_cycles": 32, "feature_cycles_min": 16, "feature_cycles_max": 16})
+                              "work_cycles": 32, "feature_cycles_min": 16, "feature_cycles_max": 16,
+                              "desc_cycles_min": 16, "desc_cycles_max": 16})
 
 
 #: Init values of a :func:`desc_status_layout` member.
-DESC_STATUS_INIT = {"feature_cycles_min": 0xFFFF}
+DESC_STATUS_INIT = {"feature_cycles_min": 0xFFFF, "desc_cycles_min": 0xFFFF}
 
 
 def camera_signature():

@@ -17,7 +17,7 @@ from golden import descriptor_int as gd
 from golden import pipeline
 from golden.config import SiftConfig
 from golden.features import DESCRIPTOR_DTYPE, sort_descriptors
-from hdl.descriptor import DescriptorEngine
+from hdl.descriptor import DescriptorEngine, descriptor_pass_cycles, feature_cycles
 
 from .conftest import photo
 
@@ -101,7 +101,9 @@ def run_engine(cfg, orimag, feats, feature_cycles, *, frames=None, max_cycles=No
                 assert not cur, "a descriptor was cut"
                 st = ctx.get(eng.status)
                 status.update({name: getattr(st, name) for name in
-                               ("features", "descriptors", "dropped_full", "dropped_late", "overflow", "late")})
+                               ("features", "descriptors", "dropped_full", "dropped_late", "overflow", "late",
+                                "feature_cycles_min", "feature_cycles_max", "desc_cycles_min", "desc_cycles_max",
+                                "work_cycles")})
                 status["queue_max"] = [st.queue_max[o] for o in range(cfg.octaves)]
                 return
 
@@ -128,24 +130,28 @@ def small_frame():
 
 
 def test_small_frame_equals_golden(small_frame):
-    """Every feature of a 48x32 frame (the features offered after the frame, the sink stalling): the
-    records equal golden's byte for byte, and features with extra orientations occur."""
+    """Every feature of a 48x32 frame (the features offered after the frame, spaced): the records equal
+    golden's byte for byte, features with extra orientations occur, and the engine's cycle counters
+    give the schedule's figures."""
     g = small_frame
     want = gd.descriptor_records(g.orimag, g.features, SMALL)
     assert len(g.features) >= 10 and len(want) > len(g.features)
     n = SMALL.width * SMALL.height
-    got, st = run_engine(SMALL, g.orimag, g.features, np.arange(len(g.features)) * 7 + n + 5, stall=0.3)
+    got, st = run_engine(SMALL, g.orimag, g.features, np.arange(len(g.features)) * 7 + n + 5)
     assert np.array_equal(got, want)
     assert st["features"] == len(g.features) and st["descriptors"] == len(want)
     assert st["dropped_full"] == st["dropped_late"] == st["overflow"] == st["late"] == 0
+    # the schedule's cycle counts (module docstring), features spaced so that nothing waits
+    assert st["desc_cycles_min"] == st["desc_cycles_max"] == descriptor_pass_cycles() == 3 + 256 + 6 + 128
+    assert st["feature_cycles_min"] == feature_cycles(SMALL) == 847
 
 
 def test_features_before_their_rows_wait(small_frame):
     """Features offered at cycle 0, before any OriMag row: each waits until its region's rows are in
-    the window, and the result is the same."""
+    the window, and the result is the same (the sink refusing 30 % of the cycles)."""
     g = small_frame
     want = gd.descriptor_records(g.orimag, g.features, SMALL)
-    got, st = run_engine(SMALL, g.orimag, g.features, np.arange(len(g.features)))
+    got, st = run_engine(SMALL, g.orimag, g.features, np.arange(len(g.features)), stall=0.3)
     assert np.array_equal(got, want)
     assert max(st["queue_max"]) >= 2
 

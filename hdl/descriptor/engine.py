@@ -41,8 +41,12 @@ its OriMag input is produced)::
   sampler goes on with the next pass while the bytes are computed; a small header queue pairs each
   descriptor's bytes with its feature and angle on ``o``.
 
-Cycles per feature with ``k`` orientations: about ``2 + 256 + 7 + 36 + PeakFinder + k (4 + 256 + 7 +
-128)`` (the exact figures are measured: ``status``).
+Cycles (:func:`descriptor_pass_cycles`, :func:`feature_cycles`; measured by ``status`` and checked by
+tests/test_hdl_descriptor_engine.py): one descriptor pass takes ``3 + 256 + 6 + 128 = 393`` (angle to
+A, B and the grid's start, the samples, the pipeline's drain, the 128 sums handed over) when the
+normaliser takes them at once; a feature with ``k`` orientations ``3 + 256 + 6 + 36 + (PeakFinder's
+cycles - 36) + 393 k`` = 847 for one (the peak finder's further angles are ready before they are asked
+for), more when the normaliser or the output makes it wait.
 """
 
 from __future__ import annotations
@@ -59,9 +63,24 @@ from ..layouts import DESC_STATUS_INIT, desc_status_layout, descriptor_layout, o
     tagged_feature_layout
 from .window import ROW_BITS, OctaveWindow
 
-__all__ = ["DescriptorEngine", "check_params"]
+__all__ = ["DescriptorEngine", "check_params", "descriptor_pass_cycles", "feature_cycles"]
+
+#: Cycles the sampler pipeline needs to drain after its last sample (stages 1-6 and the accumulate).
+DRAIN_CYCLES = 6
 
 HIST_BITS_ORI = 22      # one orientation bin: 256 samples of at most 14 bits
+
+
+def descriptor_pass_cycles(params=DEFAULT_PARAMS) -> int:
+    """Cycles of one descriptor pass with nothing waiting (module docstring): 393 at the default."""
+    return 3 + params.region ** 2 + DRAIN_CYCLES + params.subregions ** 2 * params.desc_bins
+
+
+def feature_cycles(cfg, params=DEFAULT_PARAMS, orientations: int = 1) -> int:
+    """Cycles of one feature with ``orientations`` orientations and nothing waiting: 847 for one."""
+    from .peaks import peak_cycles
+    return (3 + params.region ** 2 + DRAIN_CYCLES + cfg.ori_bins + (peak_cycles(cfg, params) - cfg.ori_bins)
+            + orientations * descriptor_pass_cycles(params))
 
 
 def check_params(cfg, params):
@@ -213,6 +232,7 @@ class DescriptorEngine(wiring.Component):
         run = Signal()                      # the generator issues a sample this cycle
         pipe_busy = Signal()
         fcycles = Signal(16)
+        dcycles = Signal(16)                # cycles of the current descriptor pass
 
         one = 1 << cfg.kp_frac_bits
         sh_pos = gd.POS_FRAC - cfg.kp_frac_bits
@@ -396,7 +416,8 @@ class DescriptorEngine(wiring.Component):
         work = Signal()
         m.d.comb += work.eq(0)
         with m.If(work):
-            m.d.sync += [st.work_cycles.eq(_sat_inc(st.work_cycles)), fcycles.eq(_sat_inc(fcycles))]
+            m.d.sync += [st.work_cycles.eq(_sat_inc(st.work_cycles)), fcycles.eq(_sat_inc(fcycles)),
+                         dcycles.eq(_sat_inc(dcycles))]
 
         def start_grid():
             # (u, v) = (0, 0): U = V = -(R - 1)
@@ -474,7 +495,8 @@ class DescriptorEngine(wiring.Component):
             with m.State("THETA"):          # next orientation of this feature
                 m.d.comb += [work.eq(1), pk.o.ready.eq(1)]
                 with m.If(pk.o.valid):
-                    m.d.sync += [theta.eq(pk.o.p.theta), theta_last.eq(pk.o.p.last), desc_mode.eq(1)]
+                    m.d.sync += [theta.eq(pk.o.p.theta), theta_last.eq(pk.o.p.last), desc_mode.eq(1),
+                                 dcycles.eq(0)]
                     m.next = "TRIG"
             with m.State("TRIG"):           # sin / cos ROM address from theta; data next cycle
                 m.d.comb += [work.eq(1), clear_acc.eq(1)]
@@ -493,6 +515,10 @@ class DescriptorEngine(wiring.Component):
                     m.d.sync += acc_k.eq(acc_k + 1)
                     with m.If(acc_k == nacc - 1):
                         m.d.sync += acc_k.eq(0)
+                        with m.If(dcycles < st.desc_cycles_min):
+                            m.d.sync += st.desc_cycles_min.eq(dcycles)
+                        with m.If(dcycles > st.desc_cycles_max):
+                            m.d.sync += st.desc_cycles_max.eq(dcycles)
                         with m.If(theta_last):
                             finish_feature()
                             m.next = "IDLE"

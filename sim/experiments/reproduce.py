@@ -109,6 +109,8 @@ def measure_descriptors(cfg: SiftConfig, frames, label: str) -> dict:
             "nios_ii_descriptors_per_s": 1.0 / NIOS_II_S_PER_DESCRIPTOR,
             "orimag_hz": cfg.orimag_hz, "cycles_per_descriptor_mean": r.desc_cycles["work_per_descriptor"],
             "cycles_per_feature_min": r.desc_cycles["feature_min"], "cycles_per_feature_max": r.desc_cycles["feature_max"],
+            "cycles_per_descriptor_min": r.desc_cycles["descriptor_min"],
+            "cycles_per_descriptor_max": r.desc_cycles["descriptor_max"],
             "us_per_descriptor": r.desc_cycles["work_per_descriptor"] / cfg.orimag_hz * 1e6,
             "dropped_full": st["dropped_full"], "dropped_late": st["dropped_late"], "queue_max": st["queue_max"],
             "camera_overruns": int(sum(r.camera_lost)), "fifo_dropped": r.fifo_dropped,

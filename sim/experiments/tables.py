@@ -188,14 +188,16 @@ def markdown(r: dict) -> str:
         L += ["", "## Descriptors in hardware (the feature camera)", "",
               "The descriptor engine (hdl/descriptor) on the camera's frames in Verilator at the configured clocks; "
               "the paper's NIOS II takes 11.7 ms per descriptor.", "",
-              "| frames | size | features/frame | descriptors/frame | fps | descriptors/s | NIOS II /s | cycles/descriptor "
-              "(mean) | cycles/feature (min-max) | features dropped (queue / late) | RTL == golden (what came out) |",
-              "|---|---|---|---|---:|---:|---:|---:|---|---|---|"]
+              "| frames | size | features/frame | descriptors/frame | fps | descriptors/s | NIOS II /s | engine cycles "
+              "per descriptor (mean) | one descriptor pass (min-max) | cycles/feature (min-max) | features dropped "
+              "(queue / late) | RTL == golden (what came out) |",
+              "|---|---|---|---|---:|---:|---:|---:|---|---|---|---|"]
         for d in r["descriptors_hw"].values():
             L.append(f"| {d['frames']} | {d['width']}x{d['height']} | {', '.join(map(str, d['features_per_frame']))} | "
                      f"{', '.join(map(str, d['descriptors_per_frame']))} | {d['fps']:.2f} | {d['descriptors_per_s']:,.0f} | "
                      f"{d['nios_ii_descriptors_per_s']:.0f} | {d['cycles_per_descriptor_mean']:.0f} "
                      f"({d['us_per_descriptor']:.2f} us at {d['orimag_hz'] / 1e6:g} MHz) | "
+                     f"{d['cycles_per_descriptor_min']}-{d['cycles_per_descriptor_max']} | "
                      f"{d['cycles_per_feature_min']}-{d['cycles_per_feature_max']} | {d['dropped_full']} / "
                      f"{d['dropped_late']} | {d['rtl_equals_golden']} ({d['emitted_equal_golden']}) |")
     L += ["", "## DoG->Kp FIFOs (five photographs)", "", "![FIFO occupancy](fifo.png)", "",

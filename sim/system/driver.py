@@ -343,7 +343,8 @@ def _descriptors(res, top, cfg, t_after, frames_of, n):
     cycles = {"work_per_descriptor": status["work_cycles"] / nd,
               "min_between": int(gaps.min()) if len(gaps) else None,
               "max_between": int(gaps.max()) if len(gaps) else None,
-              "feature_min": status["feature_cycles_min"], "feature_max": status["feature_cycles_max"]}
+              "feature_min": status["feature_cycles_min"], "feature_max": status["feature_cycles_max"],
+              "descriptor_min": status["desc_cycles_min"], "descriptor_max": status["desc_cycles_max"]}
     return out, status, cycles
 
 
