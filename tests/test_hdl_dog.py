@@ -48,6 +48,14 @@ def make_image(kind: int, seed: int, w: int, h: int) -> np.ndarray:
 # ------------------------------------------------------------------------------------------------
 # GaussianFilter
 
+def _cycle_budget(cycles: int, kw) -> int:
+    """Four times the cycles a run needs when nothing waits, stretched by the source's gaps and the
+    sink's stalls, plus a margin: a design that stops delivering (a mutant that never ends a frame)
+    fails in seconds instead of running to run_streams' 10 million cycles."""
+    slow = (1 - kw.get("gap", 0.0)) * (1 - kw.get("stall", 0.0))
+    return int(4 * cycles / max(slow, 0.05)) + 10_000
+
+
 def run_filter(kernel, frames, *, sideband=None, sides=None, cfg=DEFAULT, **kw):
     h, w = frames[0].shape
     dut = GaussianFilter(cfg, kernel, w, h, sideband=sideband)
@@ -58,6 +66,7 @@ def run_filter(kernel, frames, *, sideband=None, sides=None, cfg=DEFAULT, **kw):
             for p, s in zip(pl, sides[f].ravel()):
                 p["side"] = int(s)
         items += pl
+    kw.setdefault("max_cycles", _cycle_budget(len(items) + 4 * w + 16, kw))
     got, cycles = run_streams(dut, {dut.i: items}, {"o": (dut.o, w * h * len(frames))}, **kw)
     outs = [got["o"][k * w * h:(k + 1) * w * h] for k in range(len(frames))]
     return dut, outs, cycles
@@ -342,6 +351,7 @@ def split_frames(cfg, got, n_frames):
 def run_dog(cfg, frames, **kw):
     dut = DoGBlock(cfg)
     items = [p for img in frames for p in frame_payloads(img)]
+    kw.setdefault("max_cycles", _cycle_budget(len(frames) * dut.frame_done_cycles, kw))
     got, cycles = run_streams(dut, {dut.i: items}, dog_outputs(cfg, dut, len(frames)), **kw)
     return dut, split_frames(cfg, got, len(frames)), cycles
 
@@ -468,7 +478,8 @@ def test_decimator(w, h):
     # One pixel of a 4th frame, collected too, so that the source is done when the sinks are (the
     # dropped odd rows at the end of a frame would otherwise leave it waiting when the run stops).
     items = [p for img in frames for p in frame_payloads(img)] + frame_payloads(frames[0])[:1]
-    got, _ = run_streams(dut, {dut.i: items}, {"o": (dut.o, 3 * ow * oh + 1)}, stall=0.3, seed=w)
+    got, _ = run_streams(dut, {dut.i: items}, {"o": (dut.o, 3 * ow * oh + 1)}, stall=0.3, seed=w,
+                         max_cycles=_cycle_budget(len(items), {"stall": 0.3}))
     for k, img in enumerate(frames):
         out = payloads_to_image(got["o"][k * ow * oh:(k + 1) * ow * oh], ow, oh)
         assert np.array_equal(out, decimate(img))
