@@ -81,6 +81,8 @@ def run_engine(cfg, orimag, feats, feature_cycles, *, frames=None, max_cycles=No
 
     n_words = sum(cfg.octave_size(0)[0] * cfg.octave_size(0)[1] for _ in pyramids) * gap
     end = max(n_words, int(max(feature_cycles, default=0))) + 1
+    # a budget: an engine that never goes idle fails instead of running forever
+    max_cycles = max_cycles or end + 4_000 * len(feats) + 20_000
 
     async def sink(ctx):
         cur, cycle, quiet = [], 0, 0
@@ -97,7 +99,9 @@ def run_engine(cfg, orimag, feats, feature_cycles, *, frames=None, max_cycles=No
                     got.append((p.feature, p.frame, p.theta, cur))
                     cur = []
             quiet = 0 if ctx.get(eng.busy) else quiet + 1
-            if (cycle > end and quiet > 20) or (max_cycles and cycle > max_cycles):
+            if cycle > max_cycles:
+                raise TimeoutError(f"the engine is still busy after {max_cycles} cycles")
+            if cycle > end and quiet > 20:
                 assert not cur, "a descriptor was cut"
                 st = ctx.get(eng.status)
                 status.update({name: getattr(st, name) for name in
