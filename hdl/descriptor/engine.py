@@ -61,6 +61,8 @@ from golden.descriptor_params import DEFAULT_PARAMS
 
 from ..layouts import DESC_STATUS_INIT, desc_status_layout, descriptor_layout, orimag_layout, \
     tagged_feature_layout
+from .normalise import Normaliser
+from .peaks import PeakFinder, peak_cycles
 from .window import ROW_BITS, OctaveWindow
 
 __all__ = ["DescriptorEngine", "check_params", "descriptor_pass_cycles", "feature_cycles"]
@@ -78,7 +80,6 @@ def descriptor_pass_cycles(params=DEFAULT_PARAMS) -> int:
 
 def feature_cycles(cfg, params=DEFAULT_PARAMS, orientations: int = 1) -> int:
     """Cycles of one feature with ``orientations`` orientations and nothing waiting: 847 for one."""
-    from .peaks import peak_cycles
     return (3 + params.region ** 2 + DRAIN_CYCLES + cfg.ori_bins + (peak_cycles(cfg, params) - cfg.ori_bins)
             + orientations * descriptor_pass_cycles(params))
 
@@ -102,18 +103,13 @@ def check_params(cfg, params):
 class DescriptorEngine(wiring.Component):
     """See the module docstring. ``params``: :class:`golden.descriptor_params.DescriptorParams`."""
 
-    def __init__(self, cfg, params=DEFAULT_PARAMS, *, peaks=None, normaliser=None):
+    def __init__(self, cfg, params=DEFAULT_PARAMS):
         check_params(cfg, params)
         self.cfg, self.params = cfg, params
         self.t = gd.tables(cfg, params)
         self.pad = self.t.pad
-        if peaks is None:
-            from .peaks import PeakFinder
-            peaks = PeakFinder(cfg, params)
-        if normaliser is None:
-            from .normalise import Normaliser
-            normaliser = Normaliser(cfg, params, banks=2)   # the next descriptor comes in while one is out
-        self.peaks, self.norm = peaks, normaliser
+        self.peaks = PeakFinder(cfg, params)
+        self.norm = Normaliser(cfg, params, banks=2)    # the next descriptor comes in while one is out
         super().__init__({
             "orimag": In(stream.Signature(orimag_layout(cfg))).array(cfg.octaves),
             "features": In(stream.Signature(tagged_feature_layout(cfg))),
