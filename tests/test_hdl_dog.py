@@ -469,11 +469,13 @@ def test_dog_block_one_octave_orimag_from_g0():
     assert cycles == dut.frame_done_cycles
 
 
-@pytest.mark.parametrize("w,h", [(7, 5), (8, 6), (9, 9)])
+@pytest.mark.parametrize("w,h", [(7, 5), (8, 6), (9, 9), (6, 1)])
 def test_decimator(w, h):
-    """Even x and even y kept, markers of the ceil(w/2) x ceil(h/2) frame; three frames back to back."""
+    """Even x and even y kept, markers of the ceil(w/2) x ceil(h/2) frame (a one-row frame too); three
+    frames back to back; 8-bit pixels in and out."""
     frames = [make_image(k % 3, k, w, h) for k in range(3)]
     dut = Decimator(w, h)
+    assert dut.i.p.data.shape() == dut.o.p.data.shape() == unsigned(8)
     ow, oh = (w + 1) // 2, (h + 1) // 2
     # One pixel of a 4th frame, collected too, so that the source is done when the sinks are (the
     # dropped odd rows at the end of a frame would otherwise leave it waiting when the run stops).
@@ -549,3 +551,7 @@ def test_dog_block_bad_parameters():
         DoGBlock(cfg)
     with pytest.raises(ValueError, match="SiftConfig"):
         DoGBlock(object())
+    cfg = SiftConfig(width=W, height=H)
+    object.__setattr__(cfg, "orimag_scale", 6)
+    with pytest.raises(ValueError, match=r"orimag_scale 6 must be in 0\.\.5$"):
+        DoGBlock(cfg)

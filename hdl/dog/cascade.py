@@ -124,8 +124,8 @@ class Decimator(wiring.Component):
     def elaborate(self, platform):
         m = Module()
         w, h = self.width, self.height
-        x = Signal(range(w))
-        y = Signal(range(h))
+        x = Signal(range(max(2, w)))         # at least one bit: its bit 0 decides (a 1-wide frame too)
+        y = Signal(range(max(2, h)))
         synced = Signal()
         cx = Signal.like(x)
         cy = Signal.like(y)
