@@ -298,11 +298,17 @@ def test_constructor_checks():
     assert PeakFinder(CFG, PI, hist_bits=24).i.payload.value.shape().width == 24
     with pytest.raises(ValueError, match="hist_bits must be an integer >= 22"):
         PeakFinder(CFG, PI, hist_bits=21)
-    with pytest.raises(ValueError, match="ori_smooth"):
-        PeakFinder(CFG, dataclasses.replace(PI, ori_smooth=-1))
+    for bad in (-1, 1.5, True):
+        with pytest.raises(ValueError, match="ori_smooth"):
+            PeakFinder(CFG, dataclasses.replace(PI, ori_smooth=bad))
+    # the bound the message names is that of the parameters given (an 8x8 region: 64 samples)
+    p8 = dataclasses.replace(PI, region=8)
+    with pytest.raises(ValueError, match=rf"largest histogram bin is {64 * 16304}\), got 10"):
+        PeakFinder(CFG, p8, hist_bits=10)
     d = PeakFinder(CFG, PI)
     assert (d.num, d.den, d.bins_to_bam, d.value_bits) == (4, 5, 58254, 26)
     assert d.o.payload.theta.shape().width == 16 and d.o.payload.bin.shape().width == 6
+    assert d.o.payload.last.shape().width == 1
 
 
 def test_wider_input():
