@@ -356,6 +356,15 @@ def test_constructor_checks():
         RoundSqrtByte(0)
     d = Normaliser(cfg, ROOT)
     assert (d.values, d.memory_bits, d.acc_bits, d.t_bits, d.d_bits) == (128, 4096, 47, 22, 27)
+    # the module docstring's periods, as attributes
+    assert d.period == 591 and Normaliser(cfg, ROOT, banks=2).period == 476
+    # the boundaries of what is accepted: a clamp of 0, a 1-bit divisor, any even square-root width
+    assert Normaliser(cfg, dataclasses.replace(ROOT, clamp=0.0)).t_bits == 20
+    assert Divider(1, 1, 1).qbits == 1 and Isqrt(50).bits == 50
+    with pytest.raises(ValueError, match="even input width"):
+        Isqrt(7)
+    with pytest.raises(ValueError, match="at least one value, got subregions=4, desc_bins=0"):
+        Normaliser(cfg, dataclasses.replace(ROOT, desc_bins=0))
 
 
 # ---------------------------------------------------------------- Verilator
