@@ -204,10 +204,10 @@ def hardware_descriptors(recs: list, feats, desc) -> None:
     ``feats``): ``"orientation"`` (degrees) and ``"theta"`` (16-bit binary angle) of the dominant
     orientation and its ``"descriptor"`` (128 ints); ``"extra_orientations"`` / ``"extra_descriptors"``
     for the further peaks (``desc["rank"]`` 0 is the dominant one; ``desc`` is sorted by feature and rank)."""
-    keys = ("octave", "y", "x", "scale", "off_x", "off_y", "off_s", "contrast", "moves")
-    where = {tuple(int(f[k]) for k in keys): i for i, f in enumerate(feats)}
+    from ..system import FEATURE_FIELDS
+    where = {tuple(int(f[k]) for k in FEATURE_FIELDS): i for i, f in enumerate(feats)}
     for d in desc:
-        i = where.get(tuple(int(d[k]) for k in keys))
+        i = where.get(tuple(int(d[k]) for k in FEATURE_FIELDS))
         if i is None:
             continue
         r = recs[i]

@@ -83,6 +83,11 @@ class SystemRun:
         return sum(self.cycles.values()) / self.sim_s if self.sim_s else float("inf")
 
 
+def _field(v: int, f) -> int:
+    """The bits of layout field ``f`` (a ``data.Field``) in the packed payload ``v``, unsigned."""
+    return (v >> f.offset) & ((1 << f.width) - 1)
+
+
 def _signed(v: np.ndarray, bits: int) -> np.ndarray:
     v = np.asarray(v, dtype=np.int64)
     return np.where(v >= 1 << (bits - 1), v - (1 << bits), v)
@@ -230,9 +235,6 @@ def run_frames(frames, cfg: SiftConfig, *, backend: str = "verilator", vcd: str 
     keep = res.transfer_cycles["features"] > t_after["kp"]
     raw = [int(v) for v, ok in zip(res.outputs["features"], keep) if ok]
 
-    def field(v, f):
-        return (v >> f.offset) & ((1 << f.width) - 1)
-
     kp_frames = [[k for k in dog_frames[o] if kp_words[k][o] > 0] for o in range(cfg.octaves)]
 
     def frames_of(octs, tags):
@@ -246,11 +248,11 @@ def run_frames(frames, cfg: SiftConfig, *, backend: str = "verilator", vcd: str 
             out.append(kp_frames[o][j] if j < len(kp_frames[o]) else -1)
         return np.array(out, dtype=np.int64)
 
-    frame_of = frames_of([field(v, fl["octave"]) for v in raw], [field(v, lay["frame"]) for v in raw])
+    frame_of = frames_of([_field(v, fl["octave"]) for v in raw], [_field(v, lay["frame"]) for v in raw])
     cols = {}
     for fname in FEATURE_FIELDS:
         f = fl[fname]
-        a = np.array([field(v, f) for v in raw], dtype=np.int64)
+        a = np.array([_field(v, f) for v in raw], dtype=np.int64)
         cols[fname] = _signed(a, f.width) if fname in ("off_x", "off_y", "off_s", "contrast") else a
     out_feats = []
     for k in range(n):
@@ -299,23 +301,21 @@ def _descriptors(res, top, cfg, t_after, frames_of, n):
     words = [int(v) for v, ok in zip(res.outputs["descriptors"], keep) if ok]
     cyc = np.asarray(res.transfer_cycles["descriptors"])[keep]
     fl = shape["feature"].shape
-    def bits(v, f):
-        return (v >> f.offset) & ((1 << f.width) - 1)
     recs, ends = [], []
     cur = None
     for v, c in zip(words, cyc):
-        if bits(v, shape["first"]):
+        if _field(v, shape["first"]):
             cur = []
         if cur is None:
             continue
-        cur.append(bits(v, shape["byte"]))
-        if bits(v, shape["last"]):
+        cur.append(_field(v, shape["byte"]))
+        if _field(v, shape["last"]):
             if len(cur) == 128:
-                fv = bits(v, shape["feature"])
-                rec = {k: bits(fv, fl[k]) for k in FEATURE_FIELDS}
+                fv = _field(v, shape["feature"])
+                rec = {k: _field(fv, fl[k]) for k in FEATURE_FIELDS}
                 for k in ("off_x", "off_y", "off_s", "contrast"):
                     rec[k] = int(_signed(np.array([rec[k]]), fl[k].width)[0])
-                recs.append((rec, bits(v, shape["frame"]), bits(v, shape["theta"]), cur))
+                recs.append((rec, _field(v, shape["frame"]), _field(v, shape["theta"]), cur))
                 ends.append(int(c))
             cur = None
     fo = frames_of([r[0]["octave"] for r in recs], [r[1] for r in recs])
