@@ -12,6 +12,7 @@ are listed in ``DIR/BLOCK/survivors.txt`` with their diffs (``mutmut show``) for
 
 ``--every K`` (2, 5 or 10) runs a systematic sample: the mutants whose number is a multiple of K (by
 its last digit), for blocks too large to run whole in the time at hand; the summary says so.
+``--every K --rest`` runs the other mutants, so that a sample and its rest together cover the block.
 
 The root ``pyproject.toml``'s ``[tool.mutmut]`` runs every block in one ``mutmut run`` instead (slower:
 every mutant then meets all the blocks' tests).
@@ -88,18 +89,31 @@ def results(d: Path) -> dict[str, str]:
 
 
 SAMPLES = {1: [], 2: ["*__mutmut_*[02468]"], 5: ["*__mutmut_*[05]"], 10: ["*__mutmut_*0"]}
+#: the complement of each sample: ``--every K --rest`` runs the mutants a ``--every K`` run left out
+REST = {2: ["*__mutmut_*[13579]"], 5: ["*__mutmut_*[12346789]"], 10: ["*__mutmut_*[1-9]"]}
 
 
-def run_block(block: str, out: Path, children: int, every: int = 1) -> dict:
+def _sample(every: int, rest: bool) -> list[str]:
+    return REST[every] if rest else SAMPLES[every]
+
+
+def _label(every: int, rest: bool) -> str:
+    if every == 1:
+        return "all"
+    return f"all but 1 in {every}" if rest else f"1 in {every}"
+
+
+def run_block(block: str, out: Path, children: int, every: int = 1, rest: bool = False) -> dict:
     d = prepare(block, out)
     t = time.time()
     with open(d / "run.log", "w") as log:
-        subprocess.run(["mutmut", "run", "--max-children", str(children), *SAMPLES[every]], cwd=d,
+        subprocess.run(["mutmut", "run", "--max-children", str(children), *_sample(every, rest)], cwd=d,
                        stdout=log, stderr=subprocess.STDOUT)
-    return report_block(block, d, every, time.time() - t)
+    return report_block(block, d, every, time.time() - t, rest)
 
 
-def report_block(block: str, d: Path, every: int = 1, wall_s: float | None = None) -> dict:
+def report_block(block: str, d: Path, every: int = 1, wall_s: float | None = None,
+                 rest: bool = False) -> dict:
     """The counts and survivors of a block's mutmut directory ``d`` (also after an interrupted run)."""
     res = {n: s for n, s in results(d).items() if s != "not checked"}
     counts = Counter(res.values())
@@ -113,7 +127,7 @@ def report_block(block: str, d: Path, every: int = 1, wall_s: float | None = Non
             "timeout": counts["timeout"], "survived": counts["survived"], "no_tests": counts["no tests"],
             "other": {k: v for k, v in counts.items()
                       if k not in ("killed", "timeout", "survived", "no tests")},
-            "sample": f"1 in {every}" if every > 1 else "all",
+            "sample": _label(every, rest),
             "wall_s": None if wall_s is None else round(wall_s, 1)}
 
 
@@ -124,9 +138,13 @@ def main(argv=None) -> int:
     p.add_argument("--children", type=int, default=2)
     p.add_argument("--every", type=int, default=1, choices=sorted(SAMPLES),
                    help="run only the mutants whose number is a multiple of K")
+    p.add_argument("--rest", action="store_true",
+                   help="with --every K: run the mutants that --every K leaves out instead")
     p.add_argument("--report", action="store_true",
                    help="only recount the blocks already run in DIR (no mutmut run)")
     a = p.parse_args(argv)
+    if a.rest and a.every == 1:
+        p.error("--rest needs --every 2, 5 or 10")
     unknown = [b for b in a.blocks if b not in BLOCKS]
     if unknown:
         p.error(f"unknown block {unknown[0]!r} (blocks: {', '.join(BLOCKS)})")
@@ -139,11 +157,13 @@ def main(argv=None) -> int:
         if a.report:
             if not (a.out / b / "mutants").is_dir():
                 continue
-            res = report_block(b, a.out / b, summary.get(b, {}).get("every", a.every))
+            prev = summary.get(b, {})
+            res = report_block(b, a.out / b, prev.get("every", a.every), rest=prev.get("rest", a.rest))
         else:
             print(f"{b}: mutating {' '.join(BLOCKS[b][0])} ...", flush=True)
-            res = run_block(b, a.out, a.children, a.every)
+            res = run_block(b, a.out, a.children, a.every, a.rest)
         res["every"] = summary.get(b, {}).get("every", a.every) if a.report else a.every
+        res["rest"] = summary.get(b, {}).get("rest", a.rest) if a.report else a.rest
         # re-read: another run may have written its blocks meanwhile
         summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
         summary[b] = res

@@ -469,9 +469,10 @@ def test_dog_block_one_octave_orimag_from_g0():
     assert cycles == dut.frame_done_cycles
 
 
-@pytest.mark.parametrize("w,h", [(7, 5), (8, 6), (9, 9), (6, 1)])
+@pytest.mark.parametrize("w,h", [(7, 5), (8, 6), (9, 9), (6, 1), (1, 6), (1, 1)])
 def test_decimator(w, h):
-    """Even x and even y kept, markers of the ceil(w/2) x ceil(h/2) frame (a one-row frame too); three
+    """Even x and even y kept, markers of the ceil(w/2) x ceil(h/2) frame (one-row, one-column and
+    one-pixel frames too); three
     frames back to back; 8-bit pixels in and out."""
     frames = [make_image(k % 3, k, w, h) for k in range(3)]
     dut = Decimator(w, h)
@@ -485,6 +486,22 @@ def test_decimator(w, h):
     for k, img in enumerate(frames):
         out = payloads_to_image(got["o"][k * ow * oh:(k + 1) * ow * oh], ow, oh)
         assert np.array_equal(out, decimate(img))
+
+
+@pytest.mark.parametrize("w,h", [(7, 5), (8, 6)])
+def test_decimator_drops_until_first(w, h):
+    """Pixels without a `first` are dropped after reset and after a frame's last pixel (two rows and more
+    of them each time), so only the two frames come out, each exactly decimated."""
+    a, b = make_image(0, 21, w, h), make_image(1, 22, w, h)
+    stray = [dict(p, first=0) for p in frame_payloads(make_image(2, 23, w, h))[:2 * w + 3]]
+    items = stray + frame_payloads(a) + stray + frame_payloads(b) + frame_payloads(a)[:1]
+    dut = Decimator(w, h)
+    ow, oh = (w + 1) // 2, (h + 1) // 2
+    got, _ = run_streams(dut, {dut.i: items}, {"o": (dut.o, 2 * ow * oh + 1)}, stall=0.2, seed=h,
+                         max_cycles=_cycle_budget(len(items), {"stall": 0.2}))
+    assert np.array_equal(payloads_to_image(got["o"][:ow * oh], ow, oh), decimate(a))
+    assert np.array_equal(payloads_to_image(got["o"][ow * oh:2 * ow * oh], ow, oh), decimate(b))
+    assert got["o"][-1]["first"] == 1 and got["o"][-1]["data"] == a[0, 0]
 
 
 def test_dog_block_structure():
@@ -527,6 +544,12 @@ def test_filter_bad_kernel(kernel, match):
 def test_filter_bad_size(w, h):
     with pytest.raises(ValueError, match="width|height"):
         GaussianFilter(DEFAULT, DEFAULT.kernels[0][0], w, h)
+
+
+@pytest.mark.parametrize("w,h", [(0, 5), (5, 0), (0, 0), (-1, 3)])
+def test_decimator_bad_size(w, h):
+    with pytest.raises(ValueError, match=rf"decimator frame must be at least 1x1, got {w}x{h}$"):
+        Decimator(w, h)
 
 
 def test_dog_block_bad_parameters():
