@@ -13,9 +13,11 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from golden.config import DEFAULT, SiftConfig, preset
-from golden.dog import decimate, gaussian, gaussian_fine, pyramid
+from golden.dog import decimate, dog, gaussian, gaussian_fine, pyramid
 from hdl.dog import Decimator, DoGBlock
+from hdl.dog.cascade import Subtractor, fine_bits
 from hdl.dog.gauss import GaussianFilter
+from hdl.layouts import dog_shape
 from sim.backends.pysim import run_streams
 from sim.frames import frame_payloads, payloads_to_image
 
@@ -502,6 +504,33 @@ def test_decimator_drops_until_first(w, h):
     assert np.array_equal(payloads_to_image(got["o"][:ow * oh], ow, oh), decimate(a))
     assert np.array_equal(payloads_to_image(got["o"][ow * oh:2 * ow * oh], ow, oh), decimate(b))
     assert got["o"][-1]["first"] == 1 and got["o"][-1]["data"] == a[0, 0]
+
+
+@pytest.mark.parametrize("cfg", [DEFAULT, PAPER, DEFAULT.replace(dog_round_bits=0),
+                                 DEFAULT.replace(dog_signed=0, dog_bits=5)],
+                         ids=["default", "paper", "no-rounding", "unsigned5"])
+def test_subtractor_whole_input_range(cfg):
+    """One subtractor alone, over its whole input range (differences the DoG block never sends too):
+    the documented port widths, and d == golden.dog.dog at the extremes and on 2000 random pairs."""
+    dut = Subtractor(cfg)
+    n = 8 + fine_bits(cfg)
+    assert dut.a.shape() == dut.b.shape() == unsigned(n) and dut.d.shape() == dog_shape(cfg)
+    top = (1 << n) - 1
+    rng = np.random.default_rng(n)
+    a = np.r_[0, top, 0, top, top // 2, rng.integers(0, top + 1, 2000)]
+    b = np.r_[0, 0, top, top, top // 2 + 1, rng.integers(0, top + 1, 2000)]
+    got = []
+
+    async def bench(ctx):
+        for x, y in zip(a, b):
+            ctx.set(dut.a, int(x))
+            ctx.set(dut.b, int(y))
+            got.append(ctx.get(dut.d))
+
+    sim = Simulator(dut)
+    sim.add_testbench(bench)
+    sim.run()
+    assert np.array_equal(np.array(got), dog(np.stack([b, a]), cfg)[0])
 
 
 def test_dog_block_structure():
