@@ -12,7 +12,9 @@ are listed in ``DIR/BLOCK/survivors.txt`` with their diffs (``mutmut show``) for
 
 ``--every K`` (2, 5 or 10) runs a systematic sample: the mutants whose number is a multiple of K (by
 its last digit), for blocks too large to run whole in the time at hand; the summary says so.
-``--every K --rest`` runs the other mutants, so that a sample and its rest together cover the block.
+``--every K --rest`` runs the other mutants, so that a sample and its rest together cover the block;
+``--digits D`` the mutants whose number ends in one of the digits ``D`` (``--digits 5`` after an
+``--every 10`` run: a second tenth).
 
 The root ``pyproject.toml``'s ``[tool.mutmut]`` runs every block in one ``mutmut run`` instead (slower:
 every mutant then meets all the blocks' tests).
@@ -93,27 +95,31 @@ SAMPLES = {1: [], 2: ["*__mutmut_*[02468]"], 5: ["*__mutmut_*[05]"], 10: ["*__mu
 REST = {2: ["*__mutmut_*[13579]"], 5: ["*__mutmut_*[12346789]"], 10: ["*__mutmut_*[1-9]"]}
 
 
-def _sample(every: int, rest: bool) -> list[str]:
+def _sample(every: int, rest: bool, digits: str = "") -> list[str]:
+    if digits:
+        return [f"*__mutmut_*[{digits}]"]
     return REST[every] if rest else SAMPLES[every]
 
 
-def _label(every: int, rest: bool) -> str:
+def _label(every: int, rest: bool, digits: str = "") -> str:
+    if digits:
+        return f"last digit in {digits}"
     if every == 1:
         return "all"
     return f"all but 1 in {every}" if rest else f"1 in {every}"
 
 
-def run_block(block: str, out: Path, children: int, every: int = 1, rest: bool = False) -> dict:
+def run_block(block: str, out: Path, children: int, every: int = 1, rest: bool = False, digits: str = "") -> dict:
     d = prepare(block, out)
     t = time.time()
     with open(d / "run.log", "w") as log:
-        subprocess.run(["mutmut", "run", "--max-children", str(children), *_sample(every, rest)], cwd=d,
+        subprocess.run(["mutmut", "run", "--max-children", str(children), *_sample(every, rest, digits)], cwd=d,
                        stdout=log, stderr=subprocess.STDOUT)
-    return report_block(block, d, every, time.time() - t, rest)
+    return report_block(block, d, every, time.time() - t, rest, digits)
 
 
 def report_block(block: str, d: Path, every: int = 1, wall_s: float | None = None,
-                 rest: bool = False) -> dict:
+                 rest: bool = False, digits: str = "") -> dict:
     """The counts and survivors of a block's mutmut directory ``d`` (also after an interrupted run)."""
     res = {n: s for n, s in results(d).items() if s != "not checked"}
     counts = Counter(res.values())
@@ -127,7 +133,7 @@ def report_block(block: str, d: Path, every: int = 1, wall_s: float | None = Non
             "timeout": counts["timeout"], "survived": counts["survived"], "no_tests": counts["no tests"],
             "other": {k: v for k, v in counts.items()
                       if k not in ("killed", "timeout", "survived", "no tests")},
-            "sample": _label(every, rest),
+            "sample": _label(every, rest, digits),
             "wall_s": None if wall_s is None else round(wall_s, 1)}
 
 
@@ -140,11 +146,15 @@ def main(argv=None) -> int:
                    help="run only the mutants whose number is a multiple of K")
     p.add_argument("--rest", action="store_true",
                    help="with --every K: run the mutants that --every K leaves out instead")
+    p.add_argument("--digits", default="",
+                   help="run only the mutants whose number ends in one of these digits (e.g. 5: a tenth)")
     p.add_argument("--report", action="store_true",
                    help="only recount the blocks already run in DIR (no mutmut run)")
     a = p.parse_args(argv)
     if a.rest and a.every == 1:
         p.error("--rest needs --every 2, 5 or 10")
+    if a.digits and (not a.digits.isdigit() or a.rest or a.every != 1):
+        p.error("--digits takes digits (e.g. 5 or 137), without --every or --rest")
     unknown = [b for b in a.blocks if b not in BLOCKS]
     if unknown:
         p.error(f"unknown block {unknown[0]!r} (blocks: {', '.join(BLOCKS)})")
@@ -158,12 +168,14 @@ def main(argv=None) -> int:
             if not (a.out / b / "mutants").is_dir():
                 continue
             prev = summary.get(b, {})
-            res = report_block(b, a.out / b, prev.get("every", a.every), rest=prev.get("rest", a.rest))
+            res = report_block(b, a.out / b, prev.get("every", a.every), rest=prev.get("rest", a.rest),
+                               digits=prev.get("digits", a.digits))
         else:
             print(f"{b}: mutating {' '.join(BLOCKS[b][0])} ...", flush=True)
-            res = run_block(b, a.out, a.children, a.every, a.rest)
+            res = run_block(b, a.out, a.children, a.every, a.rest, a.digits)
         res["every"] = summary.get(b, {}).get("every", a.every) if a.report else a.every
         res["rest"] = summary.get(b, {}).get("rest", a.rest) if a.report else a.rest
+        res["digits"] = summary.get(b, {}).get("digits", a.digits) if a.report else a.digits
         # re-read: another run may have written its blocks meanwhile
         summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
         summary[b] = res

@@ -453,6 +453,36 @@ def test_dog_block_odd_sizes_other_scales():
     assert cycles == dut.frame_done_cycles
 
 
+def test_dog_block_seed_scale_0():
+    """Octave 1 seeded from G0 (seed_scale 0, the smallest the configuration allows): golden, and the
+    schedule formula."""
+    cfg = CFG.replace(seed_scale=0, octaves=2, fifo_depths=(127, 256))
+    img = make_image(1, 4, W, H)
+    dut, per, cycles = run_dog(cfg, [img])
+    assert_golden(cfg, img, per[0])
+    assert cycles == dut.frame_done_cycles
+
+
+def _two_scales(cfg):
+    """``cfg`` bypassed to 2 scales (one DoG image; SiftConfig itself needs 4 for Kp): the smallest
+    cascade the DoG block accepts."""
+    cfg = cfg.replace(seed_scale=1, orimag_scale=1)
+    for name, v in (("scales", 2), ("seed_scale", 1), ("orimag_scale", 1)):
+        object.__setattr__(cfg, name, v)
+    cfg.__dict__["kernels"] = tuple(tuple(ko[:2]) for ko in cfg.kernels)
+    return cfg
+
+
+def test_dog_block_two_scales():
+    """The smallest cascade: 2 scales, one subtractor per octave, a one-value DoG word; golden."""
+    cfg = _two_scales(CFG)
+    img = make_image(0, 6, W, H)
+    dut, per, cycles = run_dog(cfg, [img])
+    assert cfg.dog_count == 1 and len(dut.dog[0].payload.data) == 1
+    assert_golden(cfg, img, per[0])
+    assert cycles == dut.frame_done_cycles
+
+
 def test_dog_block_two_octaves_back_to_back_stalls():
     """Two octaves (30x30 -> 15x15), two different frames back to back, with gaps and stalls."""
     cfg = DEFAULT.replace(width=30, height=30, octaves=2, fifo_depths=(127, 256))
@@ -548,6 +578,7 @@ def test_dog_block_structure():
             assert f"oct{o}_gauss{s}" in text
         for s in range(5):
             assert f"oct{o}_dog{s}" in text
+        assert f"oct{o}_dog5" not in text and f"oct{o}_gauss6" not in text      # 15 subtractors in all
     assert "oct0_decimate" in text and "oct1_decimate" in text and "oct2_decimate" not in text
 
 
@@ -607,3 +638,12 @@ def test_dog_block_bad_parameters():
     object.__setattr__(cfg, "orimag_scale", 6)
     with pytest.raises(ValueError, match=r"orimag_scale 6 must be in 0\.\.5$"):
         DoGBlock(cfg)
+    cfg = SiftConfig(width=W, height=H)
+    object.__setattr__(cfg, "seed_scale", 6)
+    with pytest.raises(ValueError, match=r"^seed_scale 6 / orimag_scale 2 must be in 0\.\.5$"):
+        DoGBlock(cfg)
+    for name, v, got in (("octaves", 0, "0 and 6"), ("scales", 1, "3 and 1")):
+        cfg = SiftConfig(width=W, height=H)
+        object.__setattr__(cfg, name, v)
+        with pytest.raises(ValueError, match=rf"^need >= 1 octave and >= 2 scales, got {got}$"):
+            DoGBlock(cfg)
