@@ -572,6 +572,8 @@ def test_dog_block_structure():
     # the figures the module documents: 96 coefficient multipliers, 496,080 memory bits (the Yosys
     # estimate's RAM bits of the DoG block), a one-bit busy
     assert dut.multipliers == 96 and dut.memory_bits == 496_080 and len(dut.busy) == 1
+    assert dut.i.p.data.shape() == unsigned(8)                      # camera pixels in, 8-bit G out
+    assert all(dut.gauss[o].p.data.shape() == unsigned(8) for o in range(3))
     text = verilog.convert(dut, name="dog_block")
     for o in range(3):
         for s in range(6):
@@ -641,6 +643,11 @@ def test_dog_block_bad_parameters():
     cfg = SiftConfig(width=W, height=H)
     object.__setattr__(cfg, "seed_scale", 6)
     with pytest.raises(ValueError, match=r"^seed_scale 6 / orimag_scale 2 must be in 0\.\.5$"):
+        DoGBlock(cfg)
+    cfg = SiftConfig(width=W, height=H)
+    cfg.__dict__["kernels"] = cfg.kernels           # derived at 255: centre taps up to 192
+    object.__setattr__(cfg, "coef_max", 100)
+    with pytest.raises(ValueError, match=r"^octave 0 scale 0: kernel taps must be in 0\.\.100 "):
         DoGBlock(cfg)
     for name, v, got in (("octaves", 0, "0 and 6"), ("scales", 1, "3 and 1")):
         cfg = SiftConfig(width=W, height=H)
