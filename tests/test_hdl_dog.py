@@ -141,6 +141,48 @@ def test_filter_stream_layouts():
     assert widths(dut.i.payload.shape()) == plain and widths(dut.o.payload.shape()) == plain
 
 
+def _verilog_memory_bits(text: str) -> int:
+    """Bits of every memory array (``reg [hi:lo] name [d1:d0];``) in Verilog text."""
+    import re
+    return sum((int(a) - int(b) + 1) * (abs(int(c) - int(d)) + 1)
+               for a, b, c, d in re.findall(r"reg \[(\d+):(\d+)\] \w+ \[(\d+):(\d+)\];", text))
+
+
+@pytest.mark.parametrize("kernel,side,row_frac,mults,lbs", [
+    ((1, 2, 4, 5, 4, 2, 1), None, 4, 6, 6),          # an inner tap of 2 needs its multiplier
+    ((0, 1, 40, 144, 40, 1, 0), 13, 4, 4, 5),        # a tap of 1 needs none; zero end taps: 5 buffers
+    ((0, 0, 2, 13, 2, 0, 0), 22, 0, 4, 4),           # two zero taps each side: 4 buffers (3 minimum)
+])
+def test_filter_structure(kernel, side, row_frac, mults, lbs):
+    """The documented multipliers, line buffers and memory bits (equal to the memories of the
+    elaborated filter, sideband-widened rows included), a one-bit busy, the sideband kept."""
+    from amaranth.back import verilog
+    sb = None if side is None else unsigned(side)
+    dut = GaussianFilter(DEFAULT, kernel, FW, FH, sideband=sb, row_frac=row_frac)
+    assert (dut.multipliers, dut.line_buffers) == (mults, lbs) and len(dut.busy) == 1
+    assert dut.sideband is sb
+    assert dut.memory_bits == FW * (lbs * (8 + row_frac) + 3 * (side or 0))
+    assert _verilog_memory_bits(verilog.convert(dut, name="g")) == dut.memory_bits
+
+
+def test_filter_parameter_bounds():
+    """Kernel taps up to the configuration's ``coef_max`` (255 by default), fraction widths 0..16 as
+    integers; anything else is refused with its reason."""
+    from hdl.dog.gauss import check_kernel
+    assert check_kernel((0, 1, 2, 255, 2, 1, 0)) == (0, 1, 2, 255, 2, 1, 0)
+    with pytest.raises(ValueError, match=r"taps must be in 0\.\.255 "):
+        check_kernel((0, 1, 2, 256, 2, 1, 0))
+    cfg = SiftConfig(width=W, height=H)
+    object.__setattr__(cfg, "coef_max", 100)
+    with pytest.raises(ValueError, match=r"taps must be in 0\.\.100 "):
+        GaussianFilter(cfg, (0, 1, 40, 144, 40, 1, 0), FW, FH)
+    for name in ("fine", "row_frac"):
+        assert getattr(GaussianFilter(DEFAULT, (0, 1, 40, 144, 40, 1, 0), FW, FH, **{name: 16}), name) == 16
+        for bad in (17, -1, 2.0, True):
+            with pytest.raises(ValueError, match=rf"^{name} must be an integer in 0\.\.16, got {bad!r}$"):
+                GaussianFilter(DEFAULT, (0, 1, 40, 144, 40, 1, 0), FW, FH, **{name: bad})
+
+
 def test_filter_sideband_gaps_stalls_odd_size():
     """The sideband leaves with the output pixel of the same (x, y); gaps and stalls change nothing."""
     w, h = 9, 7                               # odd, and the smallest legal height

@@ -168,7 +168,7 @@ class GaussianFilter(wiring.Component):
 
     def __init__(self, cfg, kernel, width: int, height: int, *, sideband=None, fine: int | None = None,
                  row_frac: int | None = None, flush_pace: int = 1):
-        self.kernel = check_kernel(kernel, getattr(cfg, "coef_max", 255))
+        self.kernel = check_kernel(kernel, cfg.coef_max)
         if fine is None:
             fine = cfg.dog_frac_bits + cfg.dog_round_bits
         if row_frac is None:
@@ -184,7 +184,6 @@ class GaussianFilter(wiring.Component):
                                  f"frames of at least {TAPS}x{TAPS}")
         if not isinstance(flush_pace, int) or flush_pace < 1:
             raise ValueError(f"flush_pace must be an integer >= 1, got {flush_pace!r}")
-        self.cfg = cfg
         self.flush_pace = flush_pace
         self.width, self.height = width, height
         self.sideband = sideband
