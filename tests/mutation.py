@@ -168,8 +168,8 @@ def main(argv=None) -> int:
             if not (a.out / b / "mutants").is_dir():
                 continue
             prev = summary.get(b, {})
-            res = report_block(b, a.out / b, prev.get("every", a.every), rest=prev.get("rest", a.rest),
-                               digits=prev.get("digits", a.digits))
+            res = report_block(b, a.out / b, prev.get("every", a.every), prev.get("wall_s"),
+                               rest=prev.get("rest", a.rest), digits=prev.get("digits", a.digits))
         else:
             print(f"{b}: mutating {' '.join(BLOCKS[b][0])} ...", flush=True)
             res = run_block(b, a.out, a.children, a.every, a.rest, a.digits)
