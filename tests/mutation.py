@@ -42,7 +42,7 @@ BLOCKS = {
                ["tests/test_hdl_cordic.py", "tests/test_hdl_orimag.py", "tests/test_camera.py::"
                 "test_cordic_bank_keeps_order_and_values", "-k", "not exhaustive and not verilator"]),
     "gauss": (["hdl/dog/gauss.py"], ["tests/test_hdl_dog.py", "-k", "filter"]),
-    "cascade": (["hdl/dog/cascade.py"], ["tests/test_hdl_dog.py", "-k", "dog_block or decimator"]),
+    "cascade": (["hdl/dog/cascade.py"], ["tests/test_hdl_dog.py", "-k", "dog_block or decimator or subtractor"]),
     "kp": (["hdl/kp/core.py", "hdl/kp/refine.py", "hdl/kp/extremum.py"], ["tests/test_hdl_kp.py"]),
     # the descriptor engine (not run yet: README "Mutation testing")
     "descriptor": (["hdl/descriptor/engine.py", "hdl/descriptor/window.py"],
