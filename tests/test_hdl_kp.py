@@ -2,6 +2,7 @@
 """Kp RTL (hdl/kp.py) against golden/kp.py under pysim: features equal after sorting, every decision path."""
 
 import random
+import re
 import time
 
 import cv2
@@ -165,6 +166,29 @@ def test_photo_bit_exact():
     assert st["cand_cycles_max"] >= KP_CYCLES["cand_keep"]
 
 
+def test_contrast_exactly_at_the_threshold_is_kept():
+    """Two single-pixel extrema whose refined contrast is exactly +threshold and -threshold (symmetric
+    neighbours: offset 0, contrast = D * 2**kp_frac_bits): eq. 5 keeps |contrast| >= threshold, both."""
+    cfg = PATH_CFG
+    lsb = int(cfg.contrast_threshold_lsb)
+    assert lsb << cfg.kp_frac_bits == cfg.contrast_threshold_fx
+    d = np.zeros((cfg.dog_count, 24, 24), np.int16)
+    d[2, 9, 9], d[2, 14, 15] = lsb, -lsb
+    gold, _ = detect([d], cfg)
+    assert sorted(gold["contrast"].tolist()) == [-cfg.contrast_threshold_fx, cfg.contrast_threshold_fx]
+    check_frame(cfg, [d])
+
+
+def test_octaves_served_are_checked():
+    """A core serves octaves of the configuration: 0..octaves-1, at least one; a bad list is refused with
+    its reason."""
+    assert Kp(DEFAULT, octaves=(0,)).octaves == (0,) and Kp(DEFAULT, octaves=[1, 2]).octaves == (1, 2)
+    for bad in ((), (3,), (-1,), (0, 3)):
+        with pytest.raises(ValueError, match=rf"^octaves must name octaves of the configuration \(0\.\.2\), "
+                                             rf"got {re.escape(repr(bad))}$"):
+            Kp(DEFAULT, octaves=bad)
+
+
 def test_cycle_model_and_storage_literals():
     """README's figures of the documented state machine, pinned as literals (the RTL's cycles are measured
     against ``kp_cycles`` elsewhere; these catch a change of the model itself): the 9-step divider (8 with
@@ -175,6 +199,7 @@ def test_cycle_model_and_storage_literals():
     from hdl.kp.core import divider_schedule
     paper = DEFAULT.replace(**preset("paper"))
     assert divider_schedule(DEFAULT) == (9, 2, 9) and kp_cycles(DEFAULT)["check_max"] == 138
+    assert kp_cycles(DEFAULT)["cand_keep"] == 45 and kp_cycles(DEFAULT)["check_keep"] == 32
     assert divider_schedule(paper) == (8, 0, 8) and kp_cycles(paper)["check_max"] == 134
     assert divider_schedule(DEFAULT.replace(refine_margin=1)) == (9, 8, 12)
     assert Kp(DEFAULT).memory_bits == 161_280 and Kp(paper).memory_bits == 94_080
@@ -192,10 +217,19 @@ def test_one_neighbour_decides(dy, dx):
 
 
 def test_verilog_converts():
-    """Kp for the paper's configuration and for signed 9-bit DoG, and the whole FIFOs + arbiter + Kp."""
+    """Kp for the default (signed 9-bit DoG) and the paper's configuration, with README's shared
+    multipliers (three 27x14-bit; 19x10 with the paper's 5-bit DoG), and the whole FIFOs + arbiter + Kp."""
+    from golden.config import preset
     from hdl.kp import KpBlock
-    assert "module kp" in verilog.convert(Kp(DEFAULT), name="kp")
-    assert "module kp" in verilog.convert(Kp(DEFAULT.replace(dog_signed=True, dog_bits=9)), name="kp")
+
+    def multipliers(text):
+        return sorted(re.findall(r"(?:wire|reg) (?:signed )?\[(\d+):0\] (mul\d_[ab])\b", text))
+
+    for cfg, (a, b) in ((DEFAULT, (27, 14)), (DEFAULT.replace(**preset("paper")), (19, 10))):
+        text = verilog.convert(Kp(cfg), name="kp")
+        assert "module kp" in text
+        assert multipliers(text) == sorted([(str(a - 1), f"mul{j}_a") for j in range(3)]
+                                           + [(str(b - 1), f"mul{j}_b") for j in range(3)])
     assert "module kp_block" in verilog.convert(KpBlock(DEFAULT), name="kp_block")
 
 
