@@ -183,10 +183,34 @@ def test_octaves_served_are_checked():
     """A core serves octaves of the configuration: 0..octaves-1, at least one; a bad list is refused with
     its reason."""
     assert Kp(DEFAULT, octaves=(0,)).octaves == (0,) and Kp(DEFAULT, octaves=[1, 2]).octaves == (1, 2)
+    assert len(Kp(DEFAULT).busy) == 1
     for bad in ((), (3,), (-1,), (0, 3)):
         with pytest.raises(ValueError, match=rf"^octaves must name octaves of the configuration \(0\.\.2\), "
                                              rf"got {re.escape(repr(bad))}$"):
             Kp(DEFAULT, octaves=bad)
+
+
+def test_extremum_exactly_at_its_threshold_is_a_candidate():
+    """|D| exactly the extremum threshold is a candidate (``>=``; refused later for its low contrast, as
+    golden counts it); one LSB less is not."""
+    cfg = PATH_CFG
+    t = int(cfg.extremum_threshold_lsb)
+    d = np.zeros((cfg.dog_count, 24, 24), np.int16)
+    d[2, 9, 9], d[2, 14, 15], d[2, 9, 16] = t, -t, t - 1
+    st = check_frame(cfg, [d])
+    assert st["words_cand"] == 2, st
+
+
+def test_words_before_the_first_first_are_ignored():
+    """After reset, words without ``first`` are not a frame: nothing comes of them (they are counted as
+    border words), and the frame that follows gives golden's features and accounting."""
+    d = smooth_stack(PATH_SEEDS[1])
+    gold, stats = detect([d], PATH_CFG)
+    stray = [{"index": 0, "payload": dict(w["payload"], first=0, last=0)} for w in dog_words(d, 0)[30:90]]
+    got, st, _ = run_kp(PATH_CFG, stray + dog_words(d, 0), len(gold))
+    assert np.array_equal(got, sort_golden(gold))
+    assert st["words_border"] == sum(s.border for s in stats) + len(stray)
+    assert st["words_noncand"] == sum(s.noncandidate for s in stats)
 
 
 def test_cycle_model_and_storage_literals():
@@ -328,6 +352,30 @@ def test_full_range_values():
         print(f"\ndog_bits={cfg.dog_bits} signed={cfg.dog_signed}: {len(gold)} features, outcomes {seen}")
         assert np.array_equal(got, sort_golden(gold))
         assert st["outcomes"] == seen
+
+
+def extreme_stack(cfg, seed, size=48):
+    """Centres at the DoG range's ends with every neighbour at one end or the other (a minimum among
+    values at the top or one above the bottom, or the converse): the cofactors, the determinant and the
+    numerators near the worst cases their widths are derived from, which uniform values rarely reach."""
+    rng = np.random.default_rng(seed)
+    lo, hi = cfg.dog_min, cfg.dog_max
+    d = np.zeros((cfg.dog_count, size, size), np.int16)
+    for y in range(6, size - 6, 4):
+        for x in range(6, size - 6, 4):
+            s = int(rng.integers(1, cfg.dog_count - 1))
+            low = bool(rng.integers(2))
+            block = rng.choice([hi, lo + 1] if low else [lo, hi - 1], size=(3, 3, 3))
+            block[1, 1, 1] = lo if low else hi
+            d[s - 1:s + 2, y - 1:y + 2, x - 1:x + 2] = block
+    return d
+
+
+def test_extreme_valued_neighbourhoods():
+    """Every centre an extremum of end-of-range values (:func:`extreme_stack`): bit-exact, so no
+    intermediate is narrower than its worst case."""
+    cfg = PATH_CFG.replace(width=48, height=48)
+    check_frame(cfg, [extreme_stack(cfg, 1)])
 
 
 def test_switches_of_fig2():
