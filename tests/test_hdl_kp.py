@@ -335,6 +335,22 @@ def test_every_decision_path(margin):
     assert st["check_cycles_max"] <= KP_CYCLES["check_max"]
 
 
+def test_odd_move_threshold_decides_in_time():
+    """A move threshold whose lowest set bit is bit 0 (``refine_margin = 1``): the divider's decision step
+    is its last (schedule (9, 8, 12)), so the border and window tests of a move must be registered by
+    then; RTL == golden on the decision-path frames, border and window outcomes among them."""
+    from hdl.kp.core import divider_schedule
+    cfg = PATH_CFG.replace(refine_margin=1)
+    assert divider_schedule(cfg) == (9, 8, 12)
+    stacks = path_stacks(False)
+    seen = golden_outcomes(stacks, cfg)
+    assert seen["border"] > 0 and seen["window"] > 0, seen
+    gold = np.concatenate([detect([d], cfg)[0] for d in stacks])
+    got, st, _ = run_kp(cfg, [w for d in stacks for w in dog_words(d, 0)], len(gold))
+    assert np.array_equal(got, sort_golden(gold))
+    assert st["outcomes"] == seen
+
+
 def uniform_stack(cfg, seed, shape=(5, 24, 24)):
     """Unsmoothed uniform DoG over the whole range: large derivatives, the widths' worst region."""
     rng = np.random.default_rng(seed)
