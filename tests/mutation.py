@@ -90,15 +90,22 @@ def results(d: Path) -> dict[str, str]:
     return out
 
 
-SAMPLES = {1: [], 2: ["*__mutmut_*[02468]"], 5: ["*__mutmut_*[05]"], 10: ["*__mutmut_*0"]}
-#: the complement of each sample: ``--every K --rest`` runs the mutants a ``--every K`` run left out
-REST = {2: ["*__mutmut_*[13579]"], 5: ["*__mutmut_*[12346789]"], 10: ["*__mutmut_*[1-9]"]}
+#: ``--every K``: the last digits of the mutants' numbers that a 1-in-K sample runs
+SAMPLES = {1: "0123456789", 2: "02468", 5: "05", 10: "0"}
+
+
+def _digits(every: int, rest: bool, digits: str = "") -> str:
+    """The last digits of the mutants a run takes: ``digits``, or ``every``'s sample (its complement with
+    ``rest``)."""
+    if digits:
+        return digits
+    return "".join(d for d in SAMPLES[1] if d not in SAMPLES[every]) if rest else SAMPLES[every]
 
 
 def _sample(every: int, rest: bool, digits: str = "") -> list[str]:
-    if digits:
-        return [f"*__mutmut_*[{digits}]"]
-    return REST[every] if rest else SAMPLES[every]
+    """``mutmut run``'s mutant-name patterns (none: every mutant)."""
+    ds = _digits(every, rest, digits)
+    return [] if set(ds) == set(SAMPLES[1]) else [f"*__mutmut_*[{ds}]"]
 
 
 def _label(every: int, rest: bool, digits: str = "") -> str:
@@ -167,15 +174,16 @@ def main(argv=None) -> int:
         if a.report:
             if not (a.out / b / "mutants").is_dir():
                 continue
+            # the sample a recount describes is the one its run recorded
             prev = summary.get(b, {})
-            res = report_block(b, a.out / b, prev.get("every", a.every), prev.get("wall_s"),
-                               rest=prev.get("rest", a.rest), digits=prev.get("digits", a.digits))
+            spec = {"every": prev.get("every", a.every), "rest": prev.get("rest", a.rest),
+                    "digits": prev.get("digits", a.digits)}
+            res = report_block(b, a.out / b, spec["every"], prev.get("wall_s"), spec["rest"], spec["digits"])
         else:
+            spec = {"every": a.every, "rest": a.rest, "digits": a.digits}
             print(f"{b}: mutating {' '.join(BLOCKS[b][0])} ...", flush=True)
             res = run_block(b, a.out, a.children, a.every, a.rest, a.digits)
-        res["every"] = summary.get(b, {}).get("every", a.every) if a.report else a.every
-        res["rest"] = summary.get(b, {}).get("rest", a.rest) if a.report else a.rest
-        res["digits"] = summary.get(b, {}).get("digits", a.digits) if a.report else a.digits
+        res.update(spec)
         # re-read: another run may have written its blocks meanwhile
         summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
         summary[b] = res

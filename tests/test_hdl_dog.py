@@ -169,18 +169,19 @@ def test_filter_parameter_bounds():
     """Kernel taps up to the configuration's ``coef_max`` (255 by default), fraction widths 0..16 as
     integers; anything else is refused with its reason."""
     from hdl.dog.gauss import check_kernel
+    k = DEFAULT.kernels[0][0]                       # 0 1 40 144 40 1 0
     assert check_kernel((0, 1, 2, 255, 2, 1, 0)) == (0, 1, 2, 255, 2, 1, 0)
     with pytest.raises(ValueError, match=r"taps must be in 0\.\.255 "):
         check_kernel((0, 1, 2, 256, 2, 1, 0))
     cfg = SiftConfig(width=W, height=H)
     object.__setattr__(cfg, "coef_max", 100)
     with pytest.raises(ValueError, match=r"taps must be in 0\.\.100 "):
-        GaussianFilter(cfg, (0, 1, 40, 144, 40, 1, 0), FW, FH)
+        GaussianFilter(cfg, k, FW, FH)
     for name in ("fine", "row_frac"):
-        assert getattr(GaussianFilter(DEFAULT, (0, 1, 40, 144, 40, 1, 0), FW, FH, **{name: 16}), name) == 16
+        assert getattr(GaussianFilter(DEFAULT, k, FW, FH, **{name: 16}), name) == 16
         for bad in (17, -1, 2.0, True):
             with pytest.raises(ValueError, match=rf"^{name} must be an integer in 0\.\.16, got {bad!r}$"):
-                GaussianFilter(DEFAULT, (0, 1, 40, 144, 40, 1, 0), FW, FH, **{name: bad})
+                GaussianFilter(DEFAULT, k, FW, FH, **{name: bad})
 
 
 def test_filter_sideband_gaps_stalls_odd_size():
@@ -509,8 +510,7 @@ def _two_scales(cfg):
     """``cfg`` bypassed to 2 scales (one DoG image; SiftConfig itself needs 4 for Kp): the smallest
     cascade the DoG block accepts."""
     cfg = cfg.replace(seed_scale=1, orimag_scale=1)
-    for name, v in (("scales", 2), ("seed_scale", 1), ("orimag_scale", 1)):
-        object.__setattr__(cfg, name, v)
+    object.__setattr__(cfg, "scales", 2)
     cfg.__dict__["kernels"] = tuple(tuple(ko[:2]) for ko in cfg.kernels)
     return cfg
 

@@ -309,22 +309,28 @@ def path_stacks(margin=False):
             + [rough_stack(s) for s in ROUGH_SEEDS + (MARGIN_SEEDS if margin else ())])
 
 
-@pytest.mark.parametrize("margin", [0, 64])
-def test_every_decision_path(margin):
-    """Frames of one octave, back to back: every golden outcome occurs, points are kept after 0..3 moves,
-    and the RTL agrees; at the paper's move threshold 0.5 and at the default 0.75 (refine_margin 64)."""
-    cfg = PATH_CFG.replace(refine_margin=margin)
-    stacks = path_stacks(margin > 0)
+def check_stacks(cfg, stacks):
+    """One octave's frames ``stacks`` back to back through Kp: its features equal golden's and so do its
+    outcome counts; returns ``(golden outcomes, golden features, status)``."""
     seen = golden_outcomes(stacks, cfg)
-    assert all(seen[r] > 0 for r in REASONS), seen
     gold = np.concatenate([detect([d], cfg)[0] for d in stacks])
-    assert set(gold["moves"].tolist()) == set(range(cfg.max_moves + 1))
     words = [w for d in stacks for w in dog_words(d, 0)]
     got, st, cyc = run_kp(cfg, words, len(gold))
     print(f"\n{len(words)} words, {len(gold)} features, {cyc} cycles; outcomes {st['outcomes']}; "
           + ", ".join(f"{k}={st[k]}" for k in STATUS))
     assert np.array_equal(got, sort_golden(gold))
     assert st["outcomes"] == seen
+    return seen, gold, st
+
+
+@pytest.mark.parametrize("margin", [0, 64])
+def test_every_decision_path(margin):
+    """Frames of one octave, back to back: every golden outcome occurs, points are kept after 0..3 moves,
+    and the RTL agrees; at the paper's move threshold 0.5 and at the default 0.75 (refine_margin 64)."""
+    cfg = PATH_CFG.replace(refine_margin=margin)
+    seen, gold, st = check_stacks(cfg, path_stacks(margin > 0))
+    assert all(seen[r] > 0 for r in REASONS), seen
+    assert set(gold["moves"].tolist()) == set(range(cfg.max_moves + 1))
     KP_CYCLES = kp_cycles(cfg)
     assert st["cycles_border"] == KP_CYCLES["border"] * st["words_border"]
     assert st["cycles_noncand"] == (KP_CYCLES["noncand"] * (st["words_noncand"] - st["words_quick"])
@@ -342,13 +348,8 @@ def test_odd_move_threshold_decides_in_time():
     from hdl.kp.core import divider_schedule
     cfg = PATH_CFG.replace(refine_margin=1)
     assert divider_schedule(cfg) == (9, 8, 12)
-    stacks = path_stacks(False)
-    seen = golden_outcomes(stacks, cfg)
+    seen, _, _ = check_stacks(cfg, path_stacks(False))
     assert seen["border"] > 0 and seen["window"] > 0, seen
-    gold = np.concatenate([detect([d], cfg)[0] for d in stacks])
-    got, st, _ = run_kp(cfg, [w for d in stacks for w in dog_words(d, 0)], len(gold))
-    assert np.array_equal(got, sort_golden(gold))
-    assert st["outcomes"] == seen
 
 
 def uniform_stack(cfg, seed, shape=(5, 24, 24)):
