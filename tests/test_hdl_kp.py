@@ -101,6 +101,8 @@ def run_kp(cfg, words, n_expected, stall=0.0, seed=0, extra_cycles=40, hold=0):
                                                                           dut.i.valid)
             if valid and ready:
                 got.append({k: int(payload[k]) for k in names})
+            state["busy_cycles"] = state.get("busy_cycles", 0) + int(busy)
+            state["accepts"] = state.get("accepts", 0) + int(ivalid and not busy)
             idle = state.get("fed") and not (valid or busy or ivalid)
             quiet = quiet + 1 if idle else 0
             assert time.perf_counter() - t0 < 600
@@ -149,6 +151,8 @@ def check_frame(cfg, dogs, seed=0, stall=0.0):
     assert st["words_cand"] == sum(s.candidate_words for s in stats)
     assert st["words_quick"] == sum(s.quick for s in stats)
     assert st["outcomes"] == golden_outcomes(dogs, cfg), st["outcomes"]
+    if not stall:
+        check_cycle_sums(st)
     return st
 
 
@@ -178,6 +182,30 @@ def test_contrast_exactly_at_the_threshold_is_kept():
     assert sorted(gold["contrast"].tolist()) == [-cfg.contrast_threshold_fx, cfg.contrast_threshold_fx]
     check_frame(cfg, [d])
 
+
+
+def edge_peak(d, y, x, c, dx_drop, dy_drop):
+    """A maximum ``c`` at scale 2, pixel (x, y) with symmetric neighbours (g' = 0, offset 0, H' diagonal):
+    ``c - dx_drop`` left and right, ``c - dy_drop`` above and below, ``c - dx_drop`` on the diagonals
+    (b = 0), ``c // 2`` over the 3x3 of scales 1 and 3. Then ``a = -8 dx_drop``, ``e = -8 dy_drop``."""
+    d[1:4, y - 1:y + 2, x - 1:x + 2] = c // 2
+    d[2, y - 1:y + 2, x - 1:x + 2] = c - dx_drop
+    d[2, y - 1, x] = d[2, y + 1, x] = c - dy_drop
+    d[2, y, x] = c
+
+
+def test_edge_ratio_exactly_at_its_bound_is_rejected():
+    """Eq. 7 keeps a point only when ``tr^2 r < (r + 1)^2 det`` (strict). ``a = -80, e = -8, b = 0`` with
+    r = 10 gives 10 * 88^2 = 121 * 640 exactly: rejected as an edge; ``e = -16`` is inside: kept."""
+    cfg = PATH_CFG
+    assert cfg.edge_r == 10
+    d = np.zeros((cfg.dog_count, 24, 24), np.int16)
+    edge_peak(d, 8, 8, 100, 10, 1)
+    edge_peak(d, 15, 15, 100, 10, 2)
+    assert golden_outcomes([d], cfg) == dict({r: 0 for r in REASONS}, accepted=1, edge=1)
+    gold, _ = detect([d], cfg)
+    assert (int(gold["x"][0]), int(gold["y"][0])) == (15, 15)
+    check_frame(cfg, [d])
 
 def test_octaves_served_are_checked():
     """A core serves octaves of the configuration: 0..octaves-1, at least one; a bad list is refused with
@@ -320,7 +348,15 @@ def check_stacks(cfg, stacks):
           + ", ".join(f"{k}={st[k]}" for k in STATUS))
     assert np.array_equal(got, sort_golden(gold))
     assert st["outcomes"] == seen
+    check_cycle_sums(st)
     return seen, gold, st
+
+
+def check_cycle_sums(st):
+    """Kp's per-class cycle counters add up to the cycles the testbench saw: one per accepted word (its
+    IDLE cycle) plus every cycle Kp was busy (no output stall, no saturated word)."""
+    assert st["cycles_border"] + st["cycles_noncand"] + st["cycles_cand"] == st["accepts"] + st["busy_cycles"], st
+    assert st["accepts"] == st["words_border"] + st["words_noncand"] + st["words_cand"], st
 
 
 @pytest.mark.parametrize("margin", [0, 64])
