@@ -23,6 +23,7 @@ from sim.frames import frame_payloads, payloads_to_image
 
 from .conftest import photo, take_held_output
 from .strategies import frames
+from .verilog_text import memory_bits
 
 W, H = 48, 32                      # smallest even size whose third octave (12x8) still fits a 7x7 kernel
 CFG = DEFAULT.replace(width=W, height=H)
@@ -141,13 +142,6 @@ def test_filter_stream_layouts():
     assert widths(dut.i.payload.shape()) == plain and widths(dut.o.payload.shape()) == plain
 
 
-def _verilog_memory_bits(text: str) -> int:
-    """Bits of every memory array (``reg [hi:lo] name [d1:d0];``) in Verilog text."""
-    import re
-    return sum((int(a) - int(b) + 1) * (abs(int(c) - int(d)) + 1)
-               for a, b, c, d in re.findall(r"reg \[(\d+):(\d+)\] \w+ \[(\d+):(\d+)\];", text))
-
-
 @pytest.mark.parametrize("kernel,side,row_frac,mults,lbs", [
     ((1, 2, 4, 5, 4, 2, 1), None, 4, 6, 6),          # an inner tap of 2 needs its multiplier
     ((0, 1, 40, 144, 40, 1, 0), 13, 4, 4, 5),        # a tap of 1 needs none; zero end taps: 5 buffers
@@ -162,7 +156,7 @@ def test_filter_structure(kernel, side, row_frac, mults, lbs):
     assert (dut.multipliers, dut.line_buffers) == (mults, lbs) and len(dut.busy) == 1
     assert dut.sideband is sb
     assert dut.memory_bits == FW * (lbs * (8 + row_frac) + 3 * (side or 0))
-    assert _verilog_memory_bits(verilog.convert(dut, name="g")) == dut.memory_bits
+    assert memory_bits(verilog.convert(dut, name="g")) == dut.memory_bits
 
 
 def test_filter_parameter_bounds():

@@ -17,6 +17,7 @@ from golden.features import FEATURE_DTYPE
 from golden.kp import REASONS, candidates, detect, refine
 from hdl.kp import Kp, kp_cycles
 from tests.conftest import photo
+from tests.verilog_text import memory_bits
 
 FIELDS = [n for n in FEATURE_DTYPE.names]
 
@@ -270,7 +271,8 @@ def test_one_neighbour_decides(dy, dx):
 
 def test_verilog_converts():
     """Kp for the default (signed 9-bit DoG) and the paper's configuration, with README's shared
-    multipliers (three 27x14-bit; 19x10 with the paper's 5-bit DoG), and the whole FIFOs + arbiter + Kp."""
+    multipliers (three 27x14-bit; 19x10 with the paper's 5-bit DoG) and its documented row storage
+    (``memory_bits``, equal to the memories of the Verilog), and the whole FIFOs + arbiter + Kp."""
     from golden.config import preset
     from hdl.kp import KpBlock
 
@@ -282,6 +284,7 @@ def test_verilog_converts():
         assert "module kp" in text
         assert multipliers(text) == sorted([(str(a - 1), f"mul{j}_a") for j in range(3)]
                                            + [(str(b - 1), f"mul{j}_b") for j in range(3)])
+        assert memory_bits(text) == Kp(cfg).memory_bits
     assert "module kp_block" in verilog.convert(KpBlock(DEFAULT), name="kp_block")
 
 
