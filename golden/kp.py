@@ -146,8 +146,10 @@ def _solve(g, hm, frac):
     return np.where((num < 0) != (safe < 0), -q, q), det, num
 
 
-def refine(d: np.ndarray, s, y, x, cfg: SiftConfig):
-    """Run eq. 4-7 on candidates; returns ``(features, reasons, solves)`` (features of the kept ones)."""
+def refine(d: np.ndarray, s, y, x, cfg: SiftConfig, xy_moves: bool = False):
+    """Run eq. 4-7 on candidates; returns ``(features, reasons, solves)`` (features of the kept ones).
+    With ``xy_moves``, also each candidate's number of moves made that changed x or y (a step refused by
+    the border or window test is not made): what Kp's cycle model needs, not part of the result."""
     n_dog, h, w = d.shape
     b = cfg.kp_border
     frac = cfg.kp_frac_bits
@@ -156,6 +158,7 @@ def refine(d: np.ndarray, s, y, x, cfg: SiftConfig):
     px, py, ps = x.astype(np.int64), y.astype(np.int64), s.astype(np.int64)
     cy = py.copy()
     moves = np.zeros(n, np.int64)
+    xy = np.zeros(n, np.int64)
     solves = np.zeros(n, np.int64)
     reason = np.full(n, -1, np.int64)          # -1 = still refining
     off = np.zeros((n, 3), np.int64)
@@ -189,6 +192,7 @@ def refine(d: np.ndarray, s, y, x, cfg: SiftConfig):
         reason[idx[border]] = R["border"]
         win = ~border & (np.abs(py[idx] - cy[idx]) > cfg.window_rows)
         reason[idx[win]] = R["window"]
+        xy[idx] += np.any(step[:, :2] != 0, axis=1) & ~border & ~win
         active = np.nonzero(reason < 0)[0]
 
     keep = np.nonzero(reason == R["accepted"])[0]
@@ -209,7 +213,7 @@ def refine(d: np.ndarray, s, y, x, cfg: SiftConfig):
     feats["off_x"], feats["off_y"], feats["off_s"] = off[sel, 0], off[sel, 1], off[sel, 2]
     feats["contrast"] = contrast[ok]
     feats["moves"] = moves[sel]
-    return feats, reason, solves
+    return (feats, reason, solves, xy) if xy_moves else (feats, reason, solves)
 
 
 def detect_octave(d: np.ndarray, octave: int, cfg: SiftConfig, words: int | None = None):

@@ -154,6 +154,7 @@ def check_frame(cfg, dogs, seed=0, stall=0.0):
     assert st["outcomes"] == golden_outcomes(dogs, cfg), st["outcomes"]
     if not stall:
         check_cycle_sums(st)
+        assert st["cycles_cand"] == candidate_cycles(dogs, cfg)
     return st
 
 
@@ -342,7 +343,8 @@ def path_stacks(margin=False):
 
 def check_stacks(cfg, stacks):
     """One octave's frames ``stacks`` back to back through Kp: its features equal golden's and so do its
-    outcome counts; returns ``(golden outcomes, golden features, status)``."""
+    outcome counts, its cycle counters add up and its candidate cycles are the documented model's;
+    returns ``(golden outcomes, golden features, status)``."""
     seen = golden_outcomes(stacks, cfg)
     gold = np.concatenate([detect([d], cfg)[0] for d in stacks])
     words = [w for d in stacks for w in dog_words(d, 0)]
@@ -352,7 +354,31 @@ def check_stacks(cfg, stacks):
     assert np.array_equal(got, sort_golden(gold))
     assert st["outcomes"] == seen
     check_cycle_sums(st)
+    assert st["cycles_cand"] == candidate_cycles(stacks, cfg), (st["cycles_cand"], candidate_cycles(stacks, cfg))
     return seen, gold, st
+
+
+def candidate_cycles(dogs, cfg):
+    """The cycles Kp spends on the candidate words of the frames ``dogs`` (one octave each, no output
+    stall), from the documented costs (:func:`kp_cycles`) and golden's refinement of each candidate:
+    EXT's 12 cycles, then per candidate scale in ascending order a reload when the previous scale's point
+    moved in x or y, the final check by its outcome, each move made (x/y or scale only), and the last NEXT."""
+    c = kp_cycles(cfg)
+    last = {"singular": "check_singular", "moves": "check_reject", "border": "check_reject",
+            "window": "check_reject", "contrast": "check_contrast", "edge": "check_contrast",
+            "accepted": "check_keep"}
+    total = 0
+    for d in dogs:
+        s, y, x = candidates(d, cfg)
+        _, reason, solves, xy = refine(d, s, y, x, cfg, xy_moves=True)
+        for key in sorted(set(zip(y.tolist(), x.tolist()))):
+            word = sorted((int(s[i]), i) for i in np.flatnonzero((y == key[0]) & (x == key[1])))
+            total += c["noncand"] + 1
+            for k, (_, i) in enumerate(word):
+                if k and xy[word[k - 1][1]]:
+                    total += c["reload"]
+                total += c[last[REASONS[reason[i]]]] + xy[i] * c["move_xy"] + (solves[i] - 1 - xy[i]) * c["move_s"]
+    return int(total)
 
 
 def check_cycle_sums(st):
@@ -380,6 +406,33 @@ def test_every_decision_path(margin):
     assert st["check_cycles_max"] <= KP_CYCLES["check_max"]
 
 
+
+def three_scale_stack(seed, cfg=PATH_CFG, size=24):
+    """Noise with columns ``0, h, -h, h, 0`` over the five scales (candidates at scales 1, 2 and 3 of one
+    word) whose scale-1 point has a right neighbour close to ``h``, so that it tends to move in x."""
+    rng = np.random.default_rng(seed)
+    d = rng.integers(-40, 41, (cfg.dog_count, size, size)).astype(np.int16)
+    for y in range(6, size - 6, 5):
+        for x in range(6, size - 6, 5):
+            h = int(rng.integers(120, 250))
+            d[:, y, x] = [0, h, -h, h, 0]
+            d[1, y, x + 1] = h - int(rng.integers(1, 30))
+    return d
+
+
+def test_a_scale_after_a_reload_reloads_no_more():
+    """A word with three candidate scales whose first point moves in x (the window leaves the centre)
+    and whose second does not: the second reloads the window, the third finds it at the centre and
+    needs no reload. Kp's candidate cycles equal the documented model's (:func:`candidate_cycles`)."""
+    d = three_scale_stack(0)
+    s, y, x = candidates(d, PATH_CFG)
+    _, _, _, xy = refine(d, s, y, x, PATH_CFG, xy_moves=True)
+    words = {}
+    for i in np.lexsort((s, x, y)):
+        words.setdefault((int(y[i]), int(x[i])), []).append(i)
+    assert any(len(w) == 3 and xy[w[0]] and not xy[w[1]] for w in words.values())
+    check_stacks(PATH_CFG, [d])
+
 def test_odd_move_threshold_decides_in_time():
     """A move threshold whose lowest set bit is bit 0 (``refine_margin = 1``): the divider's decision step
     is its last (schedule (9, 8, 12)), so the border and window tests of a move must be registered by
@@ -399,15 +452,10 @@ def uniform_stack(cfg, seed, shape=(5, 24, 24)):
 
 def test_full_range_values():
     """Uniform random DoG values over the full signed 9-bit and unsigned 5-bit ranges (one frame each,
-    in one run per config): bit-exact, so no intermediate overflows its derived width."""
+    in one run per config): bit-exact, so no intermediate overflows its derived width; the word classes
+    (the unsigned pre-test rejects minima at once) as golden counts them."""
     for cfg in (PATH_CFG, PATH_CFG.replace(dog_signed=False, dog_bits=5)):
-        d = uniform_stack(cfg, 11)
-        gold, _ = detect([d], cfg)
-        seen = golden_outcomes([d], cfg)
-        got, st, _ = run_kp(cfg, dog_words(d, 0), len(gold))
-        print(f"\ndog_bits={cfg.dog_bits} signed={cfg.dog_signed}: {len(gold)} features, outcomes {seen}")
-        assert np.array_equal(got, sort_golden(gold))
-        assert st["outcomes"] == seen
+        check_frame(cfg, [uniform_stack(cfg, 11)])
 
 
 def extreme_stack(cfg, seed, size=48):
@@ -433,6 +481,34 @@ def test_extreme_valued_neighbourhoods():
     cfg = PATH_CFG.replace(width=48, height=48)
     check_frame(cfg, [extreme_stack(cfg, 1)])
 
+
+
+@pytest.mark.parametrize("r", [1, 2, 12])
+def test_edge_test_at_extreme_curvature(r):
+    """A maximum at the top of the DoG range with all 26 neighbours at the bottom, and the converse
+    minimum: ``a = e = -8 span``, ``b = 0``, so ``tr^2 r = 256 span^2 r`` against ``(r + 1)^2 det =
+    64 span^2 (r + 1)^2``, the largest the edge test's products reach. Kept for every r > 1 (4 r < (r + 1)^2),
+    rejected as an edge at r = 1 (equality); other ratios than the default 10 give other widths."""
+    cfg = PATH_CFG.replace(edge_r=r)
+    d = np.zeros((cfg.dog_count, 24, 24), np.int16)
+    for (y, x), (c, around) in (((8, 8), (cfg.dog_max, cfg.dog_min)), ((15, 15), (cfg.dog_min, cfg.dog_max))):
+        d[1:4, y - 1:y + 2, x - 1:x + 2] = around
+        d[2, y, x] = c
+    gold, _ = detect([d], cfg)
+    planted = {(int(f["x"]), int(f["y"])) for f in gold} & {(8, 8), (15, 15)}
+    assert planted == ({(8, 8), (15, 15)} if r > 1 else set()), planted
+    check_frame(cfg, [d])
+
+
+def test_offsets_at_the_ends_of_their_range():
+    """With the move threshold 129/256 (``refine_margin = 1``) an accepted offset reaches +128, one below
+    the threshold: rough stacks (seeds found with golden) whose kept points have ``off_x``, ``off_s`` and
+    ``off_y`` exactly +128, bit-exact (so every offset's width holds it)."""
+    cfg = PATH_CFG.replace(refine_margin=1)
+    top = cfg.refine_threshold_fx - 1
+    stacks = [rough_stack(s) for s in (2, 18, 26)]
+    _, gold, _ = check_stacks(cfg, stacks)
+    assert all(np.any(gold[f] == top) for f in ("off_x", "off_y", "off_s")), top
 
 def test_switches_of_fig2():
     """``refine=False`` (offsets 0, no moves) and ``stability=False`` (no eq. 5-7) behave like golden."""
