@@ -510,6 +510,21 @@ def test_offsets_at_the_ends_of_their_range():
     _, gold, _ = check_stacks(cfg, stacks)
     assert all(np.any(gold[f] == top) for f in ("off_x", "off_y", "off_s")), top
 
+
+def test_window_reaches_the_last_interior_column_of_a_wide_row():
+    """Width 66 (2**6 + 2) with the smallest border (``window_rows = 0``, ``kp_border = 2``): a window
+    centred on the last interior column 63 reads column 64, which needs one bit more than 63. A centre
+    beaten by its neighbour in column 64 is no candidate; a maximum there keeps the offset that column
+    gives it."""
+    cfg = PATH_CFG.replace(width=66, window_rows=0, kp_border=2)
+    d = np.zeros((cfg.dog_count, 24, 66), np.int16)
+    d[2, 8, 63], d[2, 8, 64] = 100, 120
+    d[2, 15, 63], d[2, 15, 64] = 100, 90
+    d[2, 15, 62] = 20
+    gold, _ = detect([d], cfg)
+    assert [(int(f["x"]), int(f["y"])) for f in gold] == [(63, 15)] and gold["off_x"][0] > 0, gold
+    check_frame(cfg, [d])
+
 def test_switches_of_fig2():
     """``refine=False`` (offsets 0, no moves) and ``stability=False`` (no eq. 5-7) behave like golden."""
     d = smooth_stack(PATH_SEEDS[2])
