@@ -525,6 +525,18 @@ def test_window_reaches_the_last_interior_column_of_a_wide_row():
     assert [(int(f["x"]), int(f["y"])) for f in gold] == [(63, 15)] and gold["off_x"][0] > 0, gold
     check_frame(cfg, [d])
 
+
+def test_last_interior_row_of_a_tall_frame():
+    """Height 33 (2**5 + 1) with the smallest border (``window_rows = 0``, ``kp_border = 2``, lag 2): the
+    last interior row 30 is processed when the words of row 32 arrive, a row count that needs one bit
+    more than 31. A maximum on row 30 is a feature."""
+    cfg = PATH_CFG.replace(height=33, window_rows=0, kp_border=2)
+    d = np.zeros((cfg.dog_count, 33, 24), np.int16)
+    d[2, 30, 9], d[2, 30, 10] = 100, 60
+    gold, _ = detect([d], cfg)
+    assert [(int(f["x"]), int(f["y"])) for f in gold] == [(9, 30)], gold
+    check_frame(cfg, [d])
+
 def test_switches_of_fig2():
     """``refine=False`` (offsets 0, no moves) and ``stability=False`` (no eq. 5-7) behave like golden."""
     d = smooth_stack(PATH_SEEDS[2])
