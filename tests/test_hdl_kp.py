@@ -233,10 +233,13 @@ def test_extremum_exactly_at_its_threshold_is_a_candidate():
 
 def test_words_before_the_first_first_are_ignored():
     """After reset, words without ``first`` are not a frame: nothing comes of them (they are counted as
-    border words), and the frame that follows gives golden's features and accounting."""
+    border words), and the frame that follows gives golden's features and accounting. The stray words:
+    part of a frame starting mid-row, then a whole frame's worth (enough rows to reach interior centres,
+    were they taken for a frame)."""
     d = smooth_stack(PATH_SEEDS[1])
     gold, stats = detect([d], PATH_CFG)
-    stray = [{"index": 0, "payload": dict(w["payload"], first=0, last=0)} for w in dog_words(d, 0)[30:90]]
+    stray = [{"index": 0, "payload": dict(w["payload"], first=0, last=0)}
+             for w in dog_words(d, 0)[30:90] + dog_words(smooth_stack(PATH_SEEDS[2]), 0)]
     got, st, _ = run_kp(PATH_CFG, stray + dog_words(d, 0), len(gold))
     assert np.array_equal(got, sort_golden(gold))
     assert st["words_border"] == sum(s.border for s in stats) + len(stray)
