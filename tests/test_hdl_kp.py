@@ -153,8 +153,7 @@ def check_frame(cfg, dogs, seed=0, stall=0.0):
     assert st["words_quick"] == sum(s.quick for s in stats)
     assert st["outcomes"] == golden_outcomes(dogs, cfg), st["outcomes"]
     if not stall:
-        check_cycle_sums(st)
-        assert st["cycles_cand"] == candidate_cycles(dogs, cfg)
+        check_cycles(st, dogs, cfg)
     return st
 
 
@@ -185,7 +184,6 @@ def test_contrast_exactly_at_the_threshold_is_kept():
     check_frame(cfg, [d])
 
 
-
 def edge_peak(d, y, x, c, dx_drop, dy_drop):
     """A maximum ``c`` at scale 2, pixel (x, y) with symmetric neighbours (g' = 0, offset 0, H' diagonal):
     ``c - dx_drop`` left and right, ``c - dy_drop`` above and below, ``c - dx_drop`` on the diagonals
@@ -208,6 +206,7 @@ def test_edge_ratio_exactly_at_its_bound_is_rejected():
     gold, _ = detect([d], cfg)
     assert (int(gold["x"][0]), int(gold["y"][0])) == (15, 15)
     check_frame(cfg, [d])
+
 
 def test_octaves_served_are_checked():
     """A core serves octaves of the configuration: 0..octaves-1, at least one; a bad list is refused with
@@ -356,9 +355,17 @@ def check_stacks(cfg, stacks):
           + ", ".join(f"{k}={st[k]}" for k in STATUS))
     assert np.array_equal(got, sort_golden(gold))
     assert st["outcomes"] == seen
-    check_cycle_sums(st)
-    assert st["cycles_cand"] == candidate_cycles(stacks, cfg), (st["cycles_cand"], candidate_cycles(stacks, cfg))
+    check_cycles(st, stacks, cfg)
     return seen, gold, st
+
+
+def candidate_words(s, y, x):
+    """Candidate indices grouped by word (pixel), each group in ascending scale order: the order in which
+    Kp checks a word's candidate scales."""
+    words = {}
+    for i in np.lexsort((s, x, y)):
+        words.setdefault((int(y[i]), int(x[i])), []).append(int(i))
+    return list(words.values())
 
 
 def candidate_cycles(dogs, cfg):
@@ -374,21 +381,23 @@ def candidate_cycles(dogs, cfg):
     for d in dogs:
         s, y, x = candidates(d, cfg)
         _, reason, solves, xy = refine(d, s, y, x, cfg, xy_moves=True)
-        for key in sorted(set(zip(y.tolist(), x.tolist()))):
-            word = sorted((int(s[i]), i) for i in np.flatnonzero((y == key[0]) & (x == key[1])))
+        for word in candidate_words(s, y, x):
             total += c["noncand"] + 1
-            for k, (_, i) in enumerate(word):
-                if k and xy[word[k - 1][1]]:
+            for k, i in enumerate(word):
+                if k and xy[word[k - 1]]:
                     total += c["reload"]
                 total += c[last[REASONS[reason[i]]]] + xy[i] * c["move_xy"] + (solves[i] - 1 - xy[i]) * c["move_s"]
     return int(total)
 
 
-def check_cycle_sums(st):
+def check_cycles(st, dogs, cfg):
     """Kp's per-class cycle counters add up to the cycles the testbench saw: one per accepted word (its
-    IDLE cycle) plus every cycle Kp was busy (no output stall, no saturated word)."""
+    IDLE cycle) plus every cycle Kp was busy (no output stall, no saturated word); its candidate words'
+    cycles are :func:`candidate_cycles` of the frames ``dogs``."""
     assert st["cycles_border"] + st["cycles_noncand"] + st["cycles_cand"] == st["accepts"] + st["busy_cycles"], st
     assert st["accepts"] == st["words_border"] + st["words_noncand"] + st["words_cand"], st
+    model = candidate_cycles(dogs, cfg)
+    assert st["cycles_cand"] == model, (st["cycles_cand"], model)
 
 
 @pytest.mark.parametrize("margin", [0, 64])
@@ -430,11 +439,9 @@ def test_a_scale_after_a_reload_reloads_no_more():
     d = three_scale_stack(0)
     s, y, x = candidates(d, PATH_CFG)
     _, _, _, xy = refine(d, s, y, x, PATH_CFG, xy_moves=True)
-    words = {}
-    for i in np.lexsort((s, x, y)):
-        words.setdefault((int(y[i]), int(x[i])), []).append(i)
-    assert any(len(w) == 3 and xy[w[0]] and not xy[w[1]] for w in words.values())
+    assert any(len(w) == 3 and xy[w[0]] and not xy[w[1]] for w in candidate_words(s, y, x))
     check_stacks(PATH_CFG, [d])
+
 
 def test_odd_move_threshold_decides_in_time():
     """A move threshold whose lowest set bit is bit 0 (``refine_margin = 1``): the divider's decision step
@@ -483,7 +490,6 @@ def test_extreme_valued_neighbourhoods():
     intermediate is narrower than its worst case."""
     cfg = PATH_CFG.replace(width=48, height=48)
     check_frame(cfg, [extreme_stack(cfg, 1)])
-
 
 
 @pytest.mark.parametrize("r", [1, 2, 12])
@@ -539,6 +545,7 @@ def test_last_interior_row_of_a_tall_frame():
     gold, _ = detect([d], cfg)
     assert [(int(f["x"]), int(f["y"])) for f in gold] == [(9, 30)], gold
     check_frame(cfg, [d])
+
 
 def test_switches_of_fig2():
     """``refine=False`` (offsets 0, no moves) and ``stability=False`` (no eq. 5-7) behave like golden."""
