@@ -141,8 +141,12 @@ _CHUNK = 128          #: descriptors per vectorised batch (keeps the (n, 256) ar
 
 # ---------------------------------------------------------------- arithmetic primitives
 def bit_length(x) -> np.ndarray:
-    """``int.bit_length`` of each element of a non-negative int64 array (a leading-one detector)."""
+    """``int.bit_length`` of each element of a non-negative int64 array (a leading-one detector);
+    below ``2**53`` evaluated as the exponent of the exactly represented float64 (``frexp``, 0 for 0),
+    else by a binary search over the bits."""
     x = np.asarray(x, dtype=np.int64)
+    if x.size == 0 or int(x.max()) < 1 << 53:
+        return np.frexp(x.astype(np.float64))[1].astype(np.int64)
     n = np.zeros(x.shape, dtype=np.int64)
     for sh in (32, 16, 8, 4, 2, 1):
         big = (x >> sh) > 0
@@ -234,9 +238,7 @@ def round_sqrt_byte(q) -> np.ndarray:
     """``min(255, round(sqrt(q)))`` (round half up) of non-negative int64 ``q``, as uint8: the number of
     ``k in 1..255`` with ``q > k (k - 1)`` (``round(sqrt(q)) >= k`` iff ``q >= (k - 1/2)**2`` iff ``q >
     k^2 - k`` for integer q), a binary search over a 255-entry threshold ROM."""
-    q = np.asarray(q, dtype=np.int64)
-    th = _byte_thresholds()
-    return _byte_table()[np.minimum(q, th[-1] + 1)]
+    return np.take(_byte_table(), np.asarray(q, dtype=np.int64), mode="clip")    # q >= 0: clips above only
 
 
 @functools.lru_cache(maxsize=None)
@@ -381,19 +383,38 @@ class _Image:
     def __init__(self, mag, ori, pad):
         mag, ori = np.asarray(mag), np.asarray(ori)
         self.lane = 16 if mag.size == 0 or int(mag.max()) << BIL_FRAC < 1 << 16 else 32
-        m = np.pad(mag.astype(np.uint32 if self.lane == 16 else np.uint64), pad)
+        m = _pad(mag, pad, np.uint32 if self.lane == 16 else np.uint64, edge=False)
         self.mask = (1 << self.lane) - 1
         self.stride = m.shape[1]
         self.mag = m.ravel()
         small = ori.size == 0 or (ori.min() >= 0 and ori.max() < 256)
-        self.ori = np.pad(ori.astype(np.uint8 if small else np.intp), pad, mode="edge").ravel()
-        top = m.copy()                                # m[p] + m[p+1] << lane, then the difference
-        top[:, :-1] += m[:, 1:] << self.lane          # of the row below, modular: negative lane
-        dif = np.empty_like(top)                      # differences wrap
+        self.ori = _pad(ori, pad, np.uint8 if small else np.intp, edge=True).ravel()
+        top = np.empty_like(m)                        # m[p] + m[p+1] << lane, then the difference
+        np.left_shift(m[:, 1:], self.lane, out=top[:, :-1])     # of the row below, modular:
+        top[:, -1] = 0                                # negative lane differences wrap
+        top += m
+        dif = np.empty_like(top)
         np.subtract(top[1:], top[:-1], out=dif[:-1])
         np.negative(top[-1], out=dif[-1])
         top <<= BIL_FRAC
         self.top, self.dif = top.ravel(), dif.ravel()
+
+
+def _pad(a, pad: int, dtype, edge: bool):
+    """``np.pad(a.astype(dtype), pad)`` (zeros, or ``mode="edge"``), written out: one copy into a
+    preallocated array (numpy's general pad is several times slower on these images)."""
+    h, w = a.shape
+    if h == 0 or w == 0:
+        return np.pad(a.astype(dtype), pad, mode="edge" if edge else "constant")
+    out = np.zeros((h + 2 * pad, w + 2 * pad), dtype=dtype) if not edge else \
+        np.empty((h + 2 * pad, w + 2 * pad), dtype=dtype)
+    out[pad:pad + h, pad:pad + w] = a
+    if edge:
+        out[pad:pad + h, :pad] = a[:, :1]
+        out[pad:pad + h, pad + w:] = a[:, -1:]
+        out[:pad] = out[pad]
+        out[pad + h:] = out[pad + h - 1]
+    return out
 
 
 def _images(orimag, t):
@@ -461,6 +482,15 @@ def _positions(cx, cy, A, B, t):
     return xy[:k], xy[k:]
 
 
+def _axis_positions(cx, cy, s, t):
+    """The axis-aligned grid's positions (:func:`_positions` with ``A = s, B = 0``) as a column term
+    ``x`` (int32, (k, 1, R)) and a row term ``y`` (int32, (k, R, 1)), which broadcast to the same (k, R,
+    R) grid: the sampler computes pixel indices and fractions per row and column, not per sample."""
+    x = (cx[:, None] + s[:, None] * t.g2).astype(np.int32)
+    y = (cy[:, None] + s[:, None] * t.g2).astype(np.int32)
+    return x[:, None, :], y[:, :, None]
+
+
 def _per_octave(feats, fn):
     for o in np.unique(feats["octave"]):
         idx = np.flatnonzero(feats["octave"] == o)
@@ -505,10 +535,11 @@ def _histograms(orimag, feats, cfg, p, t, images):
     def fill(o, idx):
         img = images(o)
         k = len(idx)
-        m, b = _sample(img, *_positions(cx[idx], cy[idx], s[idx], 0, t), p)     # axis-aligned grid
-        w = ((m * g + (1 << (sh - 1))) >> sh).astype(np.int64)
+        m, b = _sample(img, *_axis_positions(cx[idx], cy[idx], s[idx], t), p)
+        m, b = m.reshape(k, -1), b.reshape(k, -1)
+        w = (m * g + (1 << (sh - 1))) >> sh                          # the image's word type
         flat = b + (np.arange(k, dtype=np.intp) * nb)[:, None]
-        h = np.zeros(k * nb, dtype=np.int64)                          # 22 bits: 256 samples of 14 bits
+        h = np.zeros(k * nb, dtype=w.dtype)       # uint32 for 10-bit magnitudes: 256 samples of 14 bits
         np.add.at(h, flat.ravel(), w.ravel())
         hist[idx] = h.reshape(k, nb)
 
@@ -516,38 +547,43 @@ def _histograms(orimag, feats, cfg, p, t, images):
     return hist
 
 
+def _orientation_histograms(orimag, feats, cfg, p, images):
+    """``(hist, hs, top)``: the raw 36-bin histograms, their smoothed form and each one's highest bin."""
+    t = tables(cfg, p)
+    hist = _histograms(orimag, feats, cfg, p, t, images or _images(orimag, t))
+    hs = _smooth(hist, p.ori_smooth)
+    return hist, hs, np.argmax(hs, axis=1)
+
+
 def dominant_orientation(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFAULT_PARAMS, _images_=None):
     """``(theta, hist)``: the dominant orientation of each feature as a 16-bit binary angle (int64,
     0..65535) and the raw integer 36-bin histograms (int64, Q.4 magnitude units)."""
-    p = params
     feats = np.asarray(feats)
     n = len(feats)
     if n == 0:
         return np.zeros(0, dtype=np.int64), np.zeros((0, cfg.ori_bins), dtype=np.int64)
-    t = tables(cfg, p)
-    hist = _histograms(orimag, feats, cfg, p, t, _images_ or _images(orimag, t))
-    hs = _smooth(hist, p.ori_smooth)
-    k = np.argmax(hs, axis=1)
-    return _peak_theta(hs, np.arange(n), k, t), hist
+    hist, hs, top = _orientation_histograms(orimag, feats, cfg, params, _images_)
+    return _peak_theta(hs, np.arange(n), top, tables(cfg, params)), hist
 
 
 def orientations(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFAULT_PARAMS, _images_=None):
     """``(index, theta)`` (16-bit angles): the dominant peak of each feature, then every other strict
     local peak of the smoothed histogram with ``hs >= ori_peaks * max`` (as the exact fraction
     ``num / den`` of :func:`_fraction`: ``hs * den >= num * max``), as :func:`golden.descriptor.orientations`."""
-    theta, hist = dominant_orientation(orimag, feats, cfg, params, _images_)
-    n = len(theta)
-    if params.ori_peaks <= 0 or n == 0:
-        return np.arange(n), theta
-    t = tables(cfg, params)
-    hs = _smooth(hist, params.ori_smooth)
-    top = np.argmax(hs, axis=1)
-    num, den = _fraction(params.ori_peaks)
-    peak = (hs > np.roll(hs, 1, axis=1)) & (hs > np.roll(hs, -1, axis=1)) \
-        & (hs * den >= num * hs.max(axis=1, keepdims=True))
-    peak[np.arange(n), top] = False
-    r, k = np.nonzero(peak)
-    return np.r_[np.arange(n), r], np.r_[theta, _peak_theta(hs, r, k, t)]
+    feats = np.asarray(feats)
+    n = len(feats)
+    if n == 0:
+        return np.arange(0), np.zeros(0, dtype=np.int64)
+    _, hs, top = _orientation_histograms(orimag, feats, cfg, params, _images_)
+    rows, ks = np.arange(n), top
+    if params.ori_peaks > 0:
+        num, den = _fraction(params.ori_peaks)
+        peak = (hs > np.roll(hs, 1, axis=1)) & (hs > np.roll(hs, -1, axis=1)) \
+            & (hs * den >= num * hs[rows, top][:, None])
+        peak[rows, top] = False
+        r, k = np.nonzero(peak)
+        rows, ks = np.r_[rows, r], np.r_[top, k]
+    return rows, _peak_theta(hs, rows, ks, tables(cfg, params))
 
 
 # ---------------------------------------------------------------- descriptor
@@ -658,7 +694,9 @@ def histograms(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFAUL
         img = images(o)
         k = len(idx)
         m, b = _sample(img, *_positions(cx[idx], cy[idx], A[idx], B[idx], t), p)
-        w = ((m * g + (1 << (sh - 1))) >> sh).astype(np.int64)               # Q.W_FRAC
+        w = (m * g + (1 << (sh - 1))) >> sh                                   # Q.W_FRAC
+        if w.dtype != np.uint32:                                              # uint32 x int64 is int64
+            w = w.astype(np.int64)
         acc = np.zeros(k * nacc, dtype=np.int64)
         np.add.at(acc, (b[:, None] + C[:k]).ravel(), (w[:, None] * P).ravel())
         # Unpack (the lanes are the two uint32 halves): H[y] = lane 0 of block y + lane 1 of block y + 1.

@@ -153,6 +153,11 @@ def test_round_sqrt_byte_exact():
 def test_bit_length_exact():
     x = np.r_[0, 1, np.random.default_rng(3).integers(0, 1 << 62, 5000), (1 << 62) - 1, 1 << 62]
     assert np.array_equal(di.bit_length(x), [int(v).bit_length() for v in x])
+    # Below 2**53 (the float64 exponent path): 0, every power of two, its neighbours, random values.
+    p = 1 << np.arange(53, dtype=np.int64)
+    small = np.r_[0, p, p - 1, p[1:] + 1, (1 << 53) - 1, np.random.default_rng(4).integers(0, 1 << 53, 5000)]
+    assert small.max() < 1 << 53
+    assert np.array_equal(di.bit_length(small), [int(v).bit_length() for v in small])
 
 
 def test_packed_bilinear_equals_formula():
@@ -167,6 +172,19 @@ def test_packed_bilinear_equals_formula():
     got = di._lerp(img, y0 * img.stride + x0, fx, fy)
     want = di.bilinear(mp[y0, x0], mp[y0, x0 + 1], mp[y0 + 1, x0], mp[y0 + 1, x0 + 1], fx, fy)
     assert np.array_equal(got, want)
+
+
+def test_image_padding_equals_numpy_pad():
+    """The model's written-out padding equals ``np.pad`` (zeros for magnitudes, edge for orientation
+    codes) for every pad width it uses and thin images."""
+    rng = np.random.default_rng(9)
+    for shape in [(240, 320), (1, 1), (3, 7), (7, 3)]:
+        a = rng.integers(0, 36, shape)
+        for pad in (0, 1, 20):
+            for edge, dt in ((False, np.uint32), (False, np.uint64), (True, np.uint8)):
+                want = np.pad(a.astype(dt), pad, mode="edge" if edge else "constant")
+                got = di._pad(a, pad, dt, edge)
+                assert got.dtype == want.dtype and np.array_equal(got, want), (shape, pad, edge)
 
 
 def test_packed_bilinear_wide_magnitudes_equal_formula():
@@ -286,6 +304,22 @@ def test_matches_plain_specification(nearest):
         pr = _plain_raw(mag, ori, f[j], int(theta[j]), t, nearest)
         assert raw[j].tolist() == pr, j
         assert bytes_[j].tolist() == _plain_bytes(pr), j
+
+
+def test_orientation_wide_magnitudes_match_plain_specification():
+    """Magnitudes beyond 10 bits (here up to 2**24: the 32-bit-lane words, and histogram bins past
+    2**32 in the 64-bit accumulators) give the plain re-implementation's angles."""
+    fr = run(load_image("camera"), cfg)
+    rng = np.random.default_rng(8)
+    orimag = [(rng.integers(1 << 23, 1 << 24, m.shape), o) for m, o in fr.orimag]
+    f = fr.features[np.sort(rng.choice(len(fr.features), 5, replace=False))]
+    f = np.concatenate([f, fr.features[fr.features["octave"] == 2][:1]])
+    theta, hist = di.dominant_orientation(orimag, f, cfg, PI)
+    assert di._Image(orimag[0][0], orimag[0][1], 2).lane == 32 and hist.max() >= 1 << 32
+    t = di.tables(cfg, PI)
+    for j in range(len(f)):
+        mag, ori = orimag[int(f[j]["octave"])]
+        assert theta[j] == _plain_theta(mag, ori, f[j], t), j
 
 
 # ---------------------------------------------------------------- (c) integer-ness, edge cases
