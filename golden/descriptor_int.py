@@ -484,11 +484,13 @@ def _positions(cx, cy, A, B, t):
 
 def _axis_positions(cx, cy, s, t):
     """The axis-aligned grid's positions (:func:`_positions` with ``A = s, B = 0``) as a column term
-    ``x`` (int32, (k, 1, R)) and a row term ``y`` (int32, (k, R, 1)), which broadcast to the same (k, R,
-    R) grid: the sampler computes pixel indices and fractions per row and column, not per sample."""
-    x = (cx[:, None] + s[:, None] * t.g2).astype(np.int32)
-    y = (cy[:, None] + s[:, None] * t.g2).astype(np.int32)
-    return x[:, None, :], y[:, :, None]
+    ``x`` (int32, (1, R, k)) and a row term ``y`` (int32, (R, 1, k)), which broadcast to the (R, R, k)
+    grid (row v, column u, feature: the feature axis innermost, so that every broadcast operation runs
+    along k contiguous values): the sampler computes pixel indices and fractions per row and column,
+    not per sample."""
+    x = (cx[None, :] + s[None, :] * t.g2[:, None]).astype(np.int32)
+    y = (cy[None, :] + s[None, :] * t.g2[:, None]).astype(np.int32)
+    return x[None, :, :], y[:, None, :]
 
 
 def _per_octave(feats, fn):
@@ -530,15 +532,14 @@ def _histograms(orimag, feats, cfg, p, t, images):
     off = (t.pad << POS_FRAC) + _HALF_BIL
     cx, cy = cx + off, cy + off
     sh = 2 * BIL_FRAC + GAUSS_FRAC - W_FRAC
-    g = t.g_ori.astype(np.uint32)                                     # the product m g is below 2**30
+    g = t.g_ori.astype(np.uint32).reshape(p.region, p.region, 1)      # the product m g is below 2**30
 
     def fill(o, idx):
         img = images(o)
         k = len(idx)
-        m, b = _sample(img, *_axis_positions(cx[idx], cy[idx], s[idx], t), p)
-        m, b = m.reshape(k, -1), b.reshape(k, -1)
+        m, b = _sample(img, *_axis_positions(cx[idx], cy[idx], s[idx], t), p)     # (R, R, k)
         w = (m * g + (1 << (sh - 1))) >> sh                          # the image's word type
-        flat = b + (np.arange(k, dtype=np.intp) * nb)[:, None]
+        flat = b + np.arange(k, dtype=np.intp) * nb
         h = np.zeros(k * nb, dtype=w.dtype)       # uint32 for 10-bit magnitudes: 256 samples of 14 bits
         np.add.at(h, flat.ravel(), w.ravel())
         hist[idx] = h.reshape(k, nb)
