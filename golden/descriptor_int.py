@@ -677,17 +677,19 @@ def histograms(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFAUL
     g = t.g_desc.astype(np.uint32)                                    # the product m g is below 2**30
     cell, R = t.cell, p.region
     # Grid row / column j gives t.xw[j] (in units of 1/(2 cell)) to the sub-region of its block blk[j]
-    # and 2 cell - t.xw[j] to blk[j] - 1; a side outside the 4 x 4 grid gets weight 0 (x, with a
-    # harmless index) or falls in a dropped lane (y: lane 0 of block ns, lane 1 of block 0).
+    # and 2 cell - t.xw[j] to blk[j] - 1. In y both go in the two 32-bit lanes of one word (a side
+    # outside the 4 x 4 grid falls in a dropped lane: lane 0 of block ns, lane 1 of block 0). In x the
+    # left side's word is the right side's minus one sub-region (nc words): one index array, two
+    # scatters into the accumulator offset by nc; a side outside the grid has weight 0, so the word it
+    # names (a neighbouring block's, or the nc-word margins at either end) is left unchanged.
     blk, xw = t.blk, t.xw.astype(np.int64)
     wy = xw + ((2 * cell - xw) << 32)                                     # per row, both lanes
     wr, wl = np.where(blk < ns, xw, 0), np.where(blk >= 1, 2 * cell - xw, 0)
-    P = np.stack([wy[:, None] * wr[None, :], wy[:, None] * wl[None, :]]).reshape(2, R * R)
+    Pr, Pl = (wy[:, None] * wr[None, :]).ravel(), (wy[:, None] * wl[None, :]).ravel()
     # Accumulator layout per descriptor: (row block 0..ns, x sub-region, code); index per sample.
     nacc = (ns + 1) * ns * nc
-    cr, cl = np.minimum(blk, ns - 1), np.maximum(blk - 1, 0)
-    C = np.stack([(blk[:, None] * ns + cr[None, :]) * nc, (blk[:, None] * ns + cl[None, :]) * nc]).reshape(2, R * R)
-    C = C[None].astype(np.intp) + (np.arange(min(n, _CHUNK), dtype=np.intp) * nacc)[:, None, None]
+    C = ((blk[:, None] * ns + blk[None, :]) * nc).ravel().astype(np.intp)   # the right side's word
+    C = C[None] + (np.arange(min(n, _CHUNK), dtype=np.intp) * nacc)[:, None]
     W = _orientation_weight_rom(nbins)
     raw = np.zeros((n, nd), dtype=np.int64)
 
@@ -698,8 +700,11 @@ def histograms(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFAUL
         w = (m * g + (1 << (sh - 1))) >> sh                                   # Q.W_FRAC
         if w.dtype != np.uint32:                                              # uint32 x int64 is int64
             w = w.astype(np.int64)
-        acc = np.zeros(k * nacc, dtype=np.int64)
-        np.add.at(acc, (b[:, None] + C[:k]).ravel(), (w[:, None] * P).ravel())
+        margin = np.zeros(k * nacc + 2 * nc, dtype=np.int64)
+        acc = margin[nc:nc + k * nacc]
+        ix = (b + C[:k]).ravel()
+        np.add.at(margin[nc:], ix, (w * Pr).ravel())                      # right side: word ix
+        np.add.at(margin, ix, (w * Pl).ravel())                           # left side: word ix - nc
         # Unpack (the lanes are the two uint32 halves): H[y] = lane 0 of block y + lane 1 of block y + 1.
         a = acc.view(np.uint32).reshape(k, ns + 1, ns * nc, 2)
         H = (a[:, :ns, :, _LO] + a[:, 1:, :, 1 - _LO]).astype(np.float64)
