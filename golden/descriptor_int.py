@@ -501,11 +501,22 @@ def _per_octave(feats, fn):
 
 
 # ---------------------------------------------------------------- orientation
+def _circular(h):
+    """``h`` (n, nb) with one bin of circular margin each side, (n, nb + 2): ``[:, :-2]`` is every bin's
+    left neighbour, ``[:, 2:]`` its right one (``np.roll`` by 1 and -1 without its copies)."""
+    e = np.empty((h.shape[0], h.shape[1] + 2), dtype=h.dtype)
+    e[:, 1:-1] = h
+    e[:, 0], e[:, -1] = h[:, -1], h[:, 0]
+    return e
+
+
 def _smooth(hist, passes):
     """``passes`` circular [1, 1, 1] passes without the division (x 3**passes)."""
     hs = hist
     for _ in range(passes):
-        hs = np.roll(hs, 1, axis=1) + hs + np.roll(hs, -1, axis=1)
+        e = _circular(hs)
+        hs = e[:, :-2] + e[:, 1:-1]
+        hs += e[:, 2:]
     return hs
 
 
@@ -579,11 +590,11 @@ def orientations(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFA
     rows, ks = np.arange(n), top
     if params.ori_peaks > 0:
         num, den = _fraction(params.ori_peaks)
-        peak = (hs > np.roll(hs, 1, axis=1)) & (hs > np.roll(hs, -1, axis=1)) \
-            & (hs * den >= num * hs[rows, top][:, None])
+        e = _circular(hs)
+        peak = (hs > e[:, :-2]) & (hs > e[:, 2:]) & (hs * den >= num * hs[rows, top][:, None])
         peak[rows, top] = False
-        r, k = np.nonzero(peak)
-        rows, ks = np.r_[rows, r], np.r_[top, k]
+        r, k = np.divmod(np.flatnonzero(peak), hs.shape[1])           # row-major, as np.nonzero
+        rows, ks = np.concatenate([rows, r]), np.concatenate([top, k])
     return rows, _peak_theta(hs, rows, ks, tables(cfg, params))
 
 
