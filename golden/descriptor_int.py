@@ -96,14 +96,18 @@ by a test): the dividers as numpy floor division; the square roots as :func:`isq
 root of the exact input, corrected by one integer step); the byte as a table of
 :func:`round_sqrt_byte`; the bilinear on two packed words per pixel (16-bit lanes in a uint32 for
 10-bit magnitudes, :class:`_Image`); the sample positions as one float64 matrix product (integers
-far below 2**53: exact); and the descriptor histogram summed in another order (integer sums of
+far below 2**53: exact), or for the orientation's axis-aligned grid as row and column terms whose
+indices and fractions are computed once per row and column; the bit lengths as float64 exponents
+(below 2**53); and the descriptor histogram summed in another order (integer sums of
 non-negative terms: any order gives them, see :func:`histograms`): per OriMag code first, with both y
 weights of a sample in the two 32-bit lanes of one int64 (each lane below the lane bound above), then
 one float64 matrix product per descriptor with the codes' orientation weights (a ROM indexed by the
 relative angle; every product and partial sum an integer below the lane bound < 2**32 < 2**53: exact).
 
-Vectorised over features: per octave and chunk of descriptors, numpy arrays of shape (n, 256);
-the only Python loops run over octaves, chunks and the bits of the dividers / square roots.
+Vectorised over features: per octave and chunk of descriptors, numpy arrays of shape (n, 256) (the
+orientation pass (16, 16, n), the features innermost so that its row and column broadcasts run along
+contiguous values); the only Python loops run over octaves, chunks and the bits of the dividers /
+square roots.
 """
 
 from __future__ import annotations
@@ -657,11 +661,14 @@ def histograms(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFAUL
     Evaluated in an order the datapath does not use, with the same integers (all sums of non-negative
     integers, so any order gives them): per descriptor, first ``H[y, x, b]``, the spatially weighted
     sum of ``w`` over the samples of OriMag code ``b`` in sub-region (y, x), then ``raw[y, x, o] = sum_b
-    H[y, x, b] W[b, o]`` with ``W`` the code's two orientation weights (:func:`_orientation_weights`,
+    H[y, x, b] W[b, o]`` with ``W`` the code's two orientation weights (:func:`_orientation_weight_rom`,
     which depend only on the descriptor and the code). ``H`` is gathered with the two y weights of a
     sample in the two 32-bit lanes of one int64 (lane 0 to the sub-region of the row's block, lane 1
     to the one before; each lane is at most the sub-region's total, < ``t.lane_bound`` / 2**ORI_FRAC,
-    so no carry crosses lanes), one scatter-add per sample and x side. The product with ``W`` is a
+    so no carry crosses lanes), one scatter-add per sample and x side: both sides share one index
+    array, the left side's word being the right side's less one sub-region (``nc`` words), summed
+    into the accumulator seen ``nc`` words apart (a side outside the grid has weight 0 and leaves the
+    word it names, in a neighbouring block or a margin, unchanged). The product with ``W`` is a
     float64 matrix product: exact, since every product and partial sum is a non-negative integer at
     most the bin's final value, < ``t.lane_bound`` < 2**32 < 2**53."""
     p = params
@@ -686,7 +693,7 @@ def histograms(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFAUL
     rel = _relative_orientation(theta, t)
     sh = 2 * BIL_FRAC + GAUSS_FRAC - W_FRAC
     g = t.g_desc.astype(np.uint32)                                    # the product m g is below 2**30
-    cell, R = t.cell, p.region
+    cell = t.cell
     # Grid row / column j gives t.xw[j] (in units of 1/(2 cell)) to the sub-region of its block blk[j]
     # and 2 cell - t.xw[j] to blk[j] - 1. In y both go in the two 32-bit lanes of one word (a side
     # outside the 4 x 4 grid falls in a dropped lane: lane 0 of block ns, lane 1 of block 0). In x the
