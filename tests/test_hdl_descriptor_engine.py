@@ -34,11 +34,12 @@ def orimag_words(orimag, o):
 
 
 def run_engine(cfg, orimag, feats, feature_cycles, *, frames=None, max_cycles=None, stall=0.0, seed=0,
-               params=None, gap=1):
+               params=None, gap=1, hold=0):
     """Simulate a :class:`DescriptorEngine` (pysim): octave ``o``'s OriMag words from cycle 0, one per
     cycle (``orimag``: one golden OriMag pyramid per frame, streamed one after the other), feature ``k``
     offered in cycle ``feature_cycles[k]`` (whether or not it is taken: ``features.ready`` is always 1);
-    ``gap``: cycles per word of octave 0 (octave o: ``gap * 4**o``, the rate a camera gives each octave).
+    ``gap``: cycles per word of octave 0 (octave o: ``gap * 4**o``, the rate a camera gives each octave);
+    ``hold``: the sink refuses every word for its first ``hold`` cycles.
     Returns ``(records, status)``: the output as DESCRIPTOR_DTYPE (sort_descriptors order) and the
     final monitors."""
     eng = DescriptorEngine(cfg) if params is None else DescriptorEngine(cfg, params)
@@ -82,12 +83,12 @@ def run_engine(cfg, orimag, feats, feature_cycles, *, frames=None, max_cycles=No
     n_words = sum(cfg.octave_size(0)[0] * cfg.octave_size(0)[1] for _ in pyramids) * gap
     end = max(n_words, int(max(feature_cycles, default=0))) + 1
     # a budget: an engine that never goes idle fails instead of running forever
-    max_cycles = max_cycles or end + 4_000 * len(feats) + 20_000
+    max_cycles = max_cycles or end + hold + 4_000 * len(feats) + 20_000
 
     async def sink(ctx):
         cur, cycle, quiet = [], 0, 0
         while True:
-            ready = int(rng.random() >= stall)
+            ready = int(rng.random() >= stall and cycle >= hold)
             ctx.set(eng.o.ready, ready)
             valid, p = ctx.get(eng.o.valid), ctx.get(eng.o.payload)
             await ctx.tick()
@@ -257,3 +258,87 @@ def test_constructor_checks():
         DescriptorEngine(SMALL, DescriptorParams(mag_interp="nearest"))
     with pytest.raises(ValueError, match="desc_window_rows"):
         DescriptorEngine(SMALL.replace(desc_window_rows=32))
+
+
+def _random_orimag(cfg, seed):
+    """OriMag pyramids of random words: magnitudes over the whole ``mag_bits`` range (up to 1023, which
+    no photograph's small frame reaches), random orientation codes."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for o in range(cfg.octaves):
+        w, h = cfg.octave_size(o)
+        out.append((rng.integers(0, 1 << cfg.mag_bits, (h, w)), rng.integers(0, cfg.ori_bins, (h, w))))
+    return out
+
+
+def test_full_range_magnitudes_and_features_at_the_borders():
+    """Random OriMag words with magnitudes up to 1023 and drawn features at every corner and edge of
+    every octave (so that samples fall outside the image on each side: zero magnitude, the orientation
+    of the nearest edge pixel), with offsets of both signs and several scales: byte for byte golden's."""
+    from golden.features import empty_features
+    cfg = SMALL
+    orimag = _random_orimag(cfg, 11)
+    rows = []
+    for o in range(cfg.octaves):
+        w, h = cfg.octave_size(o)
+        for k, (x, y) in enumerate([(0, 0), (w - 1, h - 1), (0, h - 1), (w - 1, 0), (1, h // 2), (w // 2, 1)]):
+            rows.append((o, x, y, 1 + k % 3, (-1) ** k * 120, (-1) ** (k // 2) * 127, (k % 5 - 2) * 60))
+    f = empty_features(len(rows))
+    for n, col in zip(("octave", "x", "y", "scale", "off_x", "off_y", "off_s"), zip(*rows)):
+        f[n] = col
+    want = gd.descriptor_records(orimag, f, cfg)
+    assert max(int(m.max()) for m, _ in orimag) == (1 << cfg.mag_bits) - 1
+    n = cfg.width * cfg.height
+    got, st = run_engine(cfg, orimag, f, np.arange(len(f)) * 3 + n + 5)
+    assert np.array_equal(got, want)
+    assert st["features"] == len(f) and st["dropped_late"] == st["dropped_full"] == 0
+
+
+def test_feature_overwritten_during_its_orientation_pass():
+    """The first feature after reset is picked with its oldest row 59 rows back (one short of the late
+    rule's 64 - 4): while its orientation pass samples, five more rows arrive and overwrite it, so it is
+    dropped as late after that pass (no descriptor, counted, sticky ``late``) and the engine goes back to
+    its queues: a feature offered after the frame is then described exactly."""
+    from golden.features import empty_features
+    cfg = SiftConfig(width=48, height=96)
+    g = pipeline.run(photo("coffee", (48, 96)), cfg)
+    t = gd.tables(cfg)
+    f = empty_features(2)
+    f["octave"], f["scale"], f["x"], f["y"] = 0, 2, 24, [30, 80]
+    low = 30 - t.pad
+    assert low == 10 and cfg.desc_window_rows - cfg.desc_guard_rows - 1 == 59
+    W = cfg.width
+    offered = [(low + 59) * W + 20, cfg.width * cfg.height + 5]   # 69 rows complete: age 59, not late
+    got, st = run_engine(cfg, g.orimag, f, np.array(offered))
+    assert np.array_equal(got, gd.descriptor_records(g.orimag, f[1:], cfg))
+    assert st["dropped_late"] == 1 and st["late"] == 1 and st["features"] == 2
+
+
+def test_two_by_two_subregions_of_32_bins(small_frame):
+    """The smallest layout the engine takes: an 8 x 8 grid in 2 x 2 sub-regions of 32 orientation bins
+    (128 bytes; 2 sub-regions is the constructor's lower bound), byte for byte golden's. (With the
+    default 16 x 16 grid, 2 x 2 sub-regions of 8 x 8 samples would overflow golden's 32-bit lanes.)"""
+    from golden.descriptor_params import DescriptorParams
+    p = DescriptorParams(region=8, subregions=2, desc_bins=32, arithmetic="int")
+    g = small_frame
+    want = gd.descriptor_records(g.orimag, g.features, SMALL, p)
+    n = SMALL.width * SMALL.height
+    got, _ = run_engine(SMALL, g.orimag, g.features, np.arange(len(g.features)) * 3 + n + 5, params=p)
+    assert len(want) and np.array_equal(got, want)
+
+
+def test_cycle_monitors_saturate():
+    """The output refused for 70,000 cycles: the third descriptor finds both normaliser banks full and
+    waits in its hand-over longer than its 16-bit cycle counters can count, so the descriptor-pass and
+    feature maxima read 65,535 (saturated, not wrapped); released, every descriptor is still exact."""
+    from golden.features import empty_features
+    cfg = SMALL
+    g = pipeline.run(photo("coffee", (cfg.width, cfg.height)), cfg)
+    f = empty_features(3)
+    f["octave"], f["scale"], f["x"], f["y"] = 0, 2, [12, 24, 36], 16
+    want = gd.descriptor_records(g.orimag, f, cfg)
+    n = cfg.width * cfg.height
+    got, st = run_engine(cfg, g.orimag, f, np.arange(3) + n + 5, hold=70_000)
+    assert len(want) >= 3 and np.array_equal(got, want)
+    assert st["desc_cycles_max"] == st["feature_cycles_max"] == 0xFFFF
+    assert st["desc_cycles_min"] == descriptor_pass_cycles()
