@@ -44,7 +44,7 @@ BLOCKS = {
     "gauss": (["hdl/dog/gauss.py"], ["tests/test_hdl_dog.py", "-k", "filter"]),
     "cascade": (["hdl/dog/cascade.py"], ["tests/test_hdl_dog.py", "-k", "dog_block or decimator or subtractor"]),
     "kp": (["hdl/kp/core.py", "hdl/kp/refine.py", "hdl/kp/extremum.py"], ["tests/test_hdl_kp.py"]),
-    # the descriptor engine (not run yet: README "Mutation testing")
+    # the descriptor engine's control and windows (README "Mutation testing": sampled by tenths)
     "descriptor": (["hdl/descriptor/engine.py", "hdl/descriptor/window.py"],
                    ["tests/test_hdl_descriptor_engine.py"]),
     "peaks": (["hdl/descriptor/peaks.py"], ["tests/test_hdl_descriptor_peaks.py", "-k", "not verilator"]),

@@ -88,6 +88,8 @@ def run_engine(cfg, orimag, feats, feature_cycles, *, frames=None, max_cycles=No
     async def sink(ctx):
         cur, cycle, quiet = [], 0, 0
         while True:
+            # OriMag and Kp never wait: the engine's inputs are ready in every cycle
+            assert ctx.get(eng.features.ready) == 1 and all(ctx.get(port.ready) == 1 for port in eng.orimag)
             ready = int(rng.random() >= stall and cycle >= hold)
             ctx.set(eng.o.ready, ready)
             valid, p = ctx.get(eng.o.valid), ctx.get(eng.o.payload)
@@ -271,13 +273,9 @@ def _random_orimag(cfg, seed):
     return out
 
 
-def test_full_range_magnitudes_and_features_at_the_borders():
-    """Random OriMag words with magnitudes up to 1023 and drawn features at every corner and edge of
-    every octave (so that samples fall outside the image on each side: zero magnitude, the orientation
-    of the nearest edge pixel), with offsets of both signs and several scales: byte for byte golden's."""
+def _border_features(cfg):
+    """Drawn features at every corner and edge of every octave, offsets of both signs, several scales."""
     from golden.features import empty_features
-    cfg = SMALL
-    orimag = _random_orimag(cfg, 11)
     rows = []
     for o in range(cfg.octaves):
         w, h = cfg.octave_size(o)
@@ -286,10 +284,26 @@ def test_full_range_magnitudes_and_features_at_the_borders():
     f = empty_features(len(rows))
     for n, col in zip(("octave", "x", "y", "scale", "off_x", "off_y", "off_s"), zip(*rows)):
         f[n] = col
+    return f
+
+
+@pytest.mark.parametrize("size, early", [((48, 32), False), ((46, 30), False), ((48, 32), True)])
+def test_full_range_magnitudes_and_features_at_the_borders(size, early):
+    """Random OriMag words with magnitudes up to 1023 and drawn features at every corner and edge of
+    every octave (so that samples fall outside the image on each side: zero magnitude, the orientation
+    of the nearest edge pixel), with offsets of both signs and several scales: byte for byte golden's.
+    46x30 gives octaves of odd width and height (23x15: the window's two column banks end unevenly).
+    ``early``: the features offered at cycle 0 and the words at a camera's pace (one of octave 0 every
+    20 cycles), so that each region waits for its last row, which here (unlike OriMag's zero border)
+    carries data."""
+    cfg = SiftConfig(width=size[0], height=size[1])
+    orimag = _random_orimag(cfg, 11)
+    f = _border_features(cfg)
     want = gd.descriptor_records(orimag, f, cfg)
     assert max(int(m.max()) for m, _ in orimag) == (1 << cfg.mag_bits) - 1
     n = cfg.width * cfg.height
-    got, st = run_engine(cfg, orimag, f, np.arange(len(f)) * 3 + n + 5)
+    t = np.arange(len(f)) if early else np.arange(len(f)) * 3 + n + 5
+    got, st = run_engine(cfg, orimag, f, t, gap=20 if early else 1)
     assert np.array_equal(got, want)
     assert st["features"] == len(f) and st["dropped_late"] == st["dropped_full"] == 0
 
@@ -342,3 +356,18 @@ def test_cycle_monitors_saturate():
     assert len(want) >= 3 and np.array_equal(got, want)
     assert st["desc_cycles_max"] == st["feature_cycles_max"] == 0xFFFF
     assert st["desc_cycles_min"] == descriptor_pass_cycles()
+
+
+def test_features_of_a_frame_not_yet_begun_wait_for_it():
+    """Frame 1's features offered while frame 0 still streams (a frame number one ahead of the
+    window's, not a frame already seen): they wait for frame 1 to begin and for their rows, and every
+    descriptor is exact."""
+    cfg = SMALL
+    imgs = [photo("coffee", (cfg.width, cfg.height)), photo("astronaut", (cfg.width, cfg.height))]
+    gs = [pipeline.run(im, cfg) for im in imgs]
+    n = cfg.width * cfg.height
+    f = gs[1].features
+    t = 10 * n // 2 + np.arange(len(f))                                 # in the middle of frame 0
+    got, st = run_engine(cfg, [g.orimag for g in gs], f, t, frames=[1] * len(f), gap=10)
+    assert len(f) and np.array_equal(got, gd.descriptor_records(gs[1].orimag, f, cfg))
+    assert st["dropped_late"] == st["dropped_full"] == 0
