@@ -371,3 +371,16 @@ def test_features_of_a_frame_not_yet_begun_wait_for_it():
     got, st = run_engine(cfg, [g.orimag for g in gs], f, t, frames=[1] * len(f), gap=10)
     assert len(f) and np.array_equal(got, gd.descriptor_records(gs[1].orimag, f, cfg))
     assert st["dropped_late"] == st["dropped_full"] == 0
+
+
+def test_frames_past_the_fourth():
+    """Five frames through the windows (the engine remembers where four frames begin, by the frame
+    number mod 4): the features of frame 4, offered as it begins, wait for their rows and are exact."""
+    cfg = SMALL
+    names = ["coffee", "astronaut", "camera", "coins", "coffee"]
+    gs = [pipeline.run(photo(nm, (cfg.width, cfg.height)), cfg) for nm in names]
+    n = cfg.width * cfg.height
+    f = gs[4].features
+    got, st = run_engine(cfg, [g.orimag for g in gs], f, 4 * n + 5 + np.arange(len(f)), frames=[4] * len(f))
+    assert len(f) and np.array_equal(got, gd.descriptor_records(gs[4].orimag, f, cfg))
+    assert st["dropped_late"] == st["dropped_full"] == 0
