@@ -213,6 +213,8 @@ def test_paper_descriptor_params(small_frame):
     n = SMALL.width * SMALL.height
     got, st = run_engine(SMALL, g.orimag, g.features, np.arange(len(g.features)) * 3 + n + 5, params=p)
     assert np.array_equal(got, want)
+    # one orientation each and nothing waiting: every feature takes the schedule's cycles exactly
+    assert st["feature_cycles_min"] == st["feature_cycles_max"] == feature_cycles(SMALL, p)
 
 
 def test_two_frames_back_to_back():
@@ -258,8 +260,13 @@ def test_constructor_checks():
     from golden.descriptor_params import DescriptorParams
     with pytest.raises(ValueError, match="bilinear"):
         DescriptorEngine(SMALL, DescriptorParams(mag_interp="nearest"))
-    with pytest.raises(ValueError, match="desc_window_rows"):
+    import re
+    with pytest.raises(ValueError, match=re.escape("desc_window_rows (32) must hold a region's 41 rows, the row "
+                                                   "being written and the 4 guard rows: at least 46")):
         DescriptorEngine(SMALL.replace(desc_window_rows=32))
+    # one sub-region of 128 bins: golden's integer descriptor takes it, the engine does not
+    with pytest.raises(ValueError, match="needs >= 2 sub-regions, an even region and an even bin count"):
+        DescriptorEngine(SMALL, DescriptorParams(region=4, subregions=1, desc_bins=128, arithmetic="int"))
 
 
 def _random_orimag(cfg, seed):
@@ -384,3 +391,37 @@ def test_frames_past_the_fourth():
     got, st = run_engine(cfg, [g.orimag for g in gs], f, 4 * n + 5 + np.arange(len(f)), frames=[4] * len(f))
     assert len(f) and np.array_equal(got, gd.descriptor_records(gs[4].orimag, f, cfg))
     assert st["dropped_late"] == st["dropped_full"] == 0
+
+
+def test_feature_overwritten_during_a_descriptor_pass_with_orientations_left():
+    """A feature with more than one orientation, picked with its oldest row 55 rows back: its
+    orientation pass ends in time, but rows overwrite it during its first descriptor pass, so it is
+    dropped as late there (no descriptor) and its remaining orientations are taken from the peak finder
+    and discarded; the engine then describes the next feature exactly."""
+    cfg = SiftConfig(width=48, height=96)
+    g = pipeline.run(photo("coffee", (48, 96)), cfg)
+    t = gd.tables(cfg)
+    recs = gd.descriptor_records(g.orimag, g.features, cfg)
+    f0 = g.features[(g.features["octave"] == 0) & (g.features["x"] == 23) & (g.features["y"] == 48)]
+    assert len(f0) == 1 and (recs["y"][(recs["x"] == 23) & (recs["octave"] == 0)] == 48).sum() >= 2
+    later = g.features[(g.features["octave"] == 0) & (g.features["y"] >= 70)][:1]
+    f = np.concatenate([f0, later])
+    low = 48 - t.pad
+    offered = [(low + 55) * cfg.width + 20, cfg.width * cfg.height + 5]
+    got, st = run_engine(cfg, g.orimag, f, np.array(offered))
+    assert np.array_equal(got, gd.descriptor_records(g.orimag, later, cfg))
+    assert st["dropped_late"] == 1 and st["features"] == 2
+    assert st["desc_cycles_min"] == descriptor_pass_cycles()      # the corrupt pass never reached READOUT's end
+
+
+def test_cells_of_two_columns_use_the_multiplier_path(small_frame):
+    """An 8 x 8 grid in 4 x 4 sub-regions of 2 x 2 samples (spatial weights 1 and 3 in quarters): the
+    accumulator products take the general multiplier instead of the shift-and-add written for cells of
+    4; byte for byte golden's."""
+    from golden.descriptor_params import DescriptorParams
+    p = DescriptorParams(region=8, subregions=4, arithmetic="int")
+    g = small_frame
+    want = gd.descriptor_records(g.orimag, g.features, SMALL, p)
+    n = SMALL.width * SMALL.height
+    got, _ = run_engine(SMALL, g.orimag, g.features, np.arange(len(g.features)) * 3 + n + 5, params=p)
+    assert len(want) and np.array_equal(got, want)
