@@ -476,7 +476,8 @@ def _sample(img: _Image, px, py, p):
 
 def _positions(cx, cy, A, B, t):
     """Q.POS_FRAC sample positions (int32, (k, R*R), row-major): ``x = cx + A U - B V``, ``y = cy + B U +
-    A V`` for the grid's ``U, V`` (``A = s, B = 0``: the axis-aligned grid). Evaluated as one float64
+    A V`` for the grid's ``U, V`` (the descriptor's rotated grid; the orientation's axis-aligned one is
+    :func:`_axis_positions`). Evaluated as one float64
     matrix product: exact, every product and sum is an integer far below 2**53 (int32 positions)."""
     k = len(cx)
     M = np.empty((2 * k, 3))
@@ -564,11 +565,12 @@ def _histograms(orimag, feats, cfg, p, t, images):
 
 
 def _orientation_histograms(orimag, feats, cfg, p, images):
-    """``(hist, hs, top)``: the raw 36-bin histograms, their smoothed form and each one's highest bin."""
+    """``(t, hist, hs, top)``: the tables, the raw 36-bin histograms, their smoothed form and each one's
+    highest bin."""
     t = tables(cfg, p)
     hist = _histograms(orimag, feats, cfg, p, t, images or _images(orimag, t))
     hs = _smooth(hist, p.ori_smooth)
-    return hist, hs, np.argmax(hs, axis=1)
+    return t, hist, hs, np.argmax(hs, axis=1)
 
 
 def dominant_orientation(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFAULT_PARAMS, _images_=None):
@@ -578,8 +580,8 @@ def dominant_orientation(orimag, feats, cfg: SiftConfig, params: DescriptorParam
     n = len(feats)
     if n == 0:
         return np.zeros(0, dtype=np.int64), np.zeros((0, cfg.ori_bins), dtype=np.int64)
-    hist, hs, top = _orientation_histograms(orimag, feats, cfg, params, _images_)
-    return _peak_theta(hs, np.arange(n), top, tables(cfg, params)), hist
+    t, hist, hs, top = _orientation_histograms(orimag, feats, cfg, params, _images_)
+    return _peak_theta(hs, np.arange(n), top, t), hist
 
 
 def orientations(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFAULT_PARAMS, _images_=None):
@@ -590,7 +592,7 @@ def orientations(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFA
     n = len(feats)
     if n == 0:
         return np.arange(0), np.zeros(0, dtype=np.int64)
-    _, hs, top = _orientation_histograms(orimag, feats, cfg, params, _images_)
+    t, _, hs, top = _orientation_histograms(orimag, feats, cfg, params, _images_)
     rows, ks = np.arange(n), top
     if params.ori_peaks > 0:
         num, den = _fraction(params.ori_peaks)
@@ -599,7 +601,7 @@ def orientations(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFA
         peak[rows, top] = False
         r, k = np.divmod(np.flatnonzero(peak), hs.shape[1])           # row-major, as np.nonzero
         rows, ks = np.concatenate([rows, r]), np.concatenate([top, k])
-    return rows, _peak_theta(hs, rows, ks, tables(cfg, params))
+    return rows, _peak_theta(hs, rows, ks, t)
 
 
 # ---------------------------------------------------------------- descriptor

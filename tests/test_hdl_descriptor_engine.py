@@ -9,6 +9,8 @@ Whole frames at 320x240 under Verilator are in tests/test_system_descriptors.py.
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 from amaranth.sim import Simulator
@@ -16,7 +18,8 @@ from amaranth.sim import Simulator
 from golden import descriptor_int as gd
 from golden import pipeline
 from golden.config import SiftConfig
-from golden.features import DESCRIPTOR_DTYPE, sort_descriptors
+from golden.descriptor_params import DESCRIPTOR_PRESETS, DescriptorParams
+from golden.features import DESCRIPTOR_DTYPE, empty_features, sort_descriptors
 from hdl.descriptor import DescriptorEngine, descriptor_pass_cycles, feature_cycles
 
 from .conftest import photo
@@ -136,6 +139,21 @@ def small_frame():
     return pipeline.run(img, SMALL)
 
 
+#: A frame taller than the 64-row window: rows leave it while the frame streams.
+TALL = SiftConfig(width=48, height=96)
+
+
+@pytest.fixture(scope="module")
+def tall_frame():
+    return pipeline.run(photo("coffee", (TALL.width, TALL.height)), TALL)
+
+
+def _offered_at_age(cfg, low, age):
+    """A cycle (mid-row, at one word per cycle) in which ``low + age`` rows of octave 0 are complete:
+    a feature whose oldest row is ``low``, offered then, is picked ``age`` rows after that row."""
+    return (low + age) * cfg.width + 20
+
+
 def test_small_frame_equals_golden(small_frame):
     """Every feature of a 48x32 frame (the features offered after the frame, spaced): the records equal
     golden's byte for byte, features with extra orientations occur, and the engine's cycle counters
@@ -182,12 +200,11 @@ def test_full_queue_drops_and_counts(small_frame):
     assert st["features"] == kept.sum() and st["late"] == 0
 
 
-def test_late_features_are_dropped_and_counted():
+def test_late_features_are_dropped_and_counted(tall_frame):
     """A 48x96 frame and a 64-row window, the features offered after the whole frame: the ones whose
     region's first row has left the window (or would within the guard rows) are dropped as late and
     counted; the others are exact."""
-    cfg = SiftConfig(width=48, height=96)
-    g = pipeline.run(photo("coffee", (48, 96)), cfg)
+    cfg, g = TALL, tall_frame
     f = g.features
     n = cfg.width * cfg.height
     got, st = run_engine(cfg, g.orimag, f, np.arange(len(f)) + n + 5)
@@ -205,7 +222,6 @@ def test_late_features_are_dropped_and_counted():
 def test_paper_descriptor_params(small_frame):
     """The paper preset's descriptor (fixed 16x16-pixel region, plain L2 normalisation, one orientation
     per feature): the same engine with those parameters equals golden's."""
-    from golden.descriptor_params import DESCRIPTOR_PRESETS, DescriptorParams
     p = DescriptorParams(**DESCRIPTOR_PRESETS["paper"], arithmetic="int")
     g = small_frame
     want = gd.descriptor_records(g.orimag, g.features, SMALL, p)
@@ -231,19 +247,16 @@ def test_two_frames_back_to_back():
     t = np.r_[20 * n + 10 + np.arange(len(gs[0].features)), 40 * n + 10 + np.arange(len(gs[1].features))]
     got, st = run_engine(cfg, [g.orimag for g in gs], feats, t, frames=frames, gap=20)
     want = np.concatenate([gd.descriptor_records(g.orimag, g.features, cfg) for g in gs])
-    from golden.features import sort_descriptors
     assert len(gs[0].features) and len(gs[1].features)
     assert np.array_equal(got, sort_descriptors(want))
     assert st["dropped_late"] == st["dropped_full"] == 0
 
 
-def test_late_rule_at_its_boundary():
+def test_late_rule_at_its_boundary(tall_frame):
     """Drawn features of octave 0 at the rows where the late rule switches: after a whole 48x96 frame (96
     rows written, a 64-row window, 4 guard rows) a feature is late when its first row ``y - pad`` is at
     most 96 - 60 = 36: y = 56 (first row 36) is the last one dropped, y = 57 the first one kept."""
-    from golden.features import empty_features
-    cfg = SiftConfig(width=48, height=96)
-    g = pipeline.run(photo("coffee", (48, 96)), cfg)
+    cfg, g = TALL, tall_frame
     t = gd.tables(cfg)
     ys = np.array([54, 55, 56, 57, 58, 70])
     f = empty_features(len(ys))
@@ -257,10 +270,8 @@ def test_late_rule_at_its_boundary():
 
 
 def test_constructor_checks():
-    from golden.descriptor_params import DescriptorParams
     with pytest.raises(ValueError, match="bilinear"):
         DescriptorEngine(SMALL, DescriptorParams(mag_interp="nearest"))
-    import re
     with pytest.raises(ValueError, match=re.escape("desc_window_rows (32) must hold a region's 41 rows, the row "
                                                    "being written and the 4 guard rows: at least 46")):
         DescriptorEngine(SMALL.replace(desc_window_rows=32))
@@ -282,7 +293,6 @@ def _random_orimag(cfg, seed):
 
 def _border_features(cfg):
     """Drawn features at every corner and edge of every octave, offsets of both signs, several scales."""
-    from golden.features import empty_features
     rows = []
     for o in range(cfg.octaves):
         w, h = cfg.octave_size(o)
@@ -315,44 +325,27 @@ def test_full_range_magnitudes_and_features_at_the_borders(size, early):
     assert st["features"] == len(f) and st["dropped_late"] == st["dropped_full"] == 0
 
 
-def test_feature_overwritten_during_its_orientation_pass():
+def test_feature_overwritten_during_its_orientation_pass(tall_frame):
     """The first feature after reset is picked with its oldest row 59 rows back (one short of the late
     rule's 64 - 4): while its orientation pass samples, five more rows arrive and overwrite it, so it is
     dropped as late after that pass (no descriptor, counted, sticky ``late``) and the engine goes back to
     its queues: a feature offered after the frame is then described exactly."""
-    from golden.features import empty_features
-    cfg = SiftConfig(width=48, height=96)
-    g = pipeline.run(photo("coffee", (48, 96)), cfg)
+    cfg, g = TALL, tall_frame
     t = gd.tables(cfg)
     f = empty_features(2)
     f["octave"], f["scale"], f["x"], f["y"] = 0, 2, 24, [30, 80]
     low = 30 - t.pad
     assert low == 10 and cfg.desc_window_rows - cfg.desc_guard_rows - 1 == 59
-    W = cfg.width
-    offered = [(low + 59) * W + 20, cfg.width * cfg.height + 5]   # 69 rows complete: age 59, not late
+    offered = [_offered_at_age(cfg, low, 59), cfg.width * cfg.height + 5]   # age 59: not late
     got, st = run_engine(cfg, g.orimag, f, np.array(offered))
     assert np.array_equal(got, gd.descriptor_records(g.orimag, f[1:], cfg))
     assert st["dropped_late"] == 1 and st["late"] == 1 and st["features"] == 2
-
-
-def test_two_by_two_subregions_of_32_bins(small_frame):
-    """The smallest layout the engine takes: an 8 x 8 grid in 2 x 2 sub-regions of 32 orientation bins
-    (128 bytes; 2 sub-regions is the constructor's lower bound), byte for byte golden's. (With the
-    default 16 x 16 grid, 2 x 2 sub-regions of 8 x 8 samples would overflow golden's 32-bit lanes.)"""
-    from golden.descriptor_params import DescriptorParams
-    p = DescriptorParams(region=8, subregions=2, desc_bins=32, arithmetic="int")
-    g = small_frame
-    want = gd.descriptor_records(g.orimag, g.features, SMALL, p)
-    n = SMALL.width * SMALL.height
-    got, _ = run_engine(SMALL, g.orimag, g.features, np.arange(len(g.features)) * 3 + n + 5, params=p)
-    assert len(want) and np.array_equal(got, want)
 
 
 def test_cycle_monitors_saturate():
     """The output refused for 70,000 cycles: the third descriptor finds both normaliser banks full and
     waits in its hand-over longer than its 16-bit cycle counters can count, so the descriptor-pass and
     feature maxima read 65,535 (saturated, not wrapped); released, every descriptor is still exact."""
-    from golden.features import empty_features
     cfg = SMALL
     g = pipeline.run(photo("coffee", (cfg.width, cfg.height)), cfg)
     f = empty_features(3)
@@ -393,13 +386,12 @@ def test_frames_past_the_fourth():
     assert st["dropped_late"] == st["dropped_full"] == 0
 
 
-def test_feature_overwritten_during_a_descriptor_pass_with_orientations_left():
+def test_feature_overwritten_during_a_descriptor_pass_with_orientations_left(tall_frame):
     """A feature with more than one orientation, picked with its oldest row 55 rows back: its
     orientation pass ends in time, but rows overwrite it during its first descriptor pass, so it is
     dropped as late there (no descriptor) and its remaining orientations are taken from the peak finder
     and discarded; the engine then describes the next feature exactly."""
-    cfg = SiftConfig(width=48, height=96)
-    g = pipeline.run(photo("coffee", (48, 96)), cfg)
+    cfg, g = TALL, tall_frame
     t = gd.tables(cfg)
     recs = gd.descriptor_records(g.orimag, g.features, cfg)
     f0 = g.features[(g.features["octave"] == 0) & (g.features["x"] == 23) & (g.features["y"] == 48)]
@@ -407,19 +399,21 @@ def test_feature_overwritten_during_a_descriptor_pass_with_orientations_left():
     later = g.features[(g.features["octave"] == 0) & (g.features["y"] >= 70)][:1]
     f = np.concatenate([f0, later])
     low = 48 - t.pad
-    offered = [(low + 55) * cfg.width + 20, cfg.width * cfg.height + 5]
+    offered = [_offered_at_age(cfg, low, 55), cfg.width * cfg.height + 5]
     got, st = run_engine(cfg, g.orimag, f, np.array(offered))
     assert np.array_equal(got, gd.descriptor_records(g.orimag, later, cfg))
     assert st["dropped_late"] == 1 and st["features"] == 2
     assert st["desc_cycles_min"] == descriptor_pass_cycles()      # the corrupt pass never reached READOUT's end
 
 
-def test_cells_of_two_columns_use_the_multiplier_path(small_frame):
-    """An 8 x 8 grid in 4 x 4 sub-regions of 2 x 2 samples (spatial weights 1 and 3 in quarters): the
-    accumulator products take the general multiplier instead of the shift-and-add written for cells of
-    4; byte for byte golden's."""
-    from golden.descriptor_params import DescriptorParams
-    p = DescriptorParams(region=8, subregions=4, arithmetic="int")
+@pytest.mark.parametrize("region, subregions, bins", [(8, 2, 32), (8, 4, 8)])
+def test_other_grid_layouts(small_frame, region, subregions, bins):
+    """Two other 128-byte layouts, byte for byte golden's: an 8 x 8 grid in 2 x 2 sub-regions of 32
+    orientation bins (2 sub-regions is the constructor's lower bound; with the default 16 x 16 grid,
+    2 x 2 sub-regions of 8 x 8 samples would overflow golden's 32-bit lanes), and an 8 x 8 grid in
+    4 x 4 sub-regions of 2 x 2 samples (spatial weights 1 and 3 in quarters: the accumulator products
+    take the general multiplier instead of the shift-and-add written for cells of 4)."""
+    p = DescriptorParams(region=region, subregions=subregions, desc_bins=bins, arithmetic="int")
     g = small_frame
     want = gd.descriptor_records(g.orimag, g.features, SMALL, p)
     n = SMALL.width * SMALL.height
