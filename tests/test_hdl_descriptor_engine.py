@@ -278,6 +278,10 @@ def test_constructor_checks():
     # one sub-region of 128 bins: golden's integer descriptor takes it, the engine does not
     with pytest.raises(ValueError, match="needs >= 2 sub-regions, an even region and an even bin count"):
         DescriptorEngine(SMALL, DescriptorParams(region=4, subregions=1, desc_bins=128, arithmetic="int"))
+    # 4 x 4 sub-regions of 4 bins: 64 bytes, which golden takes and the engine's output record cannot
+    with pytest.raises(ValueError, match=re.escape("the descriptor engine emits 128-byte descriptors "
+                                                   "(subregions**2 * desc_bins == 128)")):
+        DescriptorEngine(SMALL, DescriptorParams(desc_bins=4, arithmetic="int"))
 
 
 def _random_orimag(cfg, seed):
