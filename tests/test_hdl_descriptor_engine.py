@@ -13,6 +13,7 @@ import re
 
 import numpy as np
 import pytest
+from amaranth.back import rtlil
 from amaranth.sim import Simulator
 
 from golden import descriptor_int as gd
@@ -408,6 +409,27 @@ def test_feature_overwritten_during_a_descriptor_pass_with_orientations_left(tal
     assert np.array_equal(got, gd.descriptor_records(g.orimag, later, cfg))
     assert st["dropped_late"] == 1 and st["features"] == 2
     assert st["desc_cycles_min"] == descriptor_pass_cycles()      # the corrupt pass never reached READOUT's end
+
+
+def _signal_products(cfg, params=None):
+    """The engine's multiplications of two signals: RTLIL ``$mul`` cells with no constant operand (the
+    candidates for hardware multipliers; a product by a constant is shifts and adds)."""
+    text = rtlil.convert(DescriptorEngine(cfg, params) if params else DescriptorEngine(cfg), emit_src=False)
+    n = 0
+    for cell in re.finditer(r"cell \$mul \S+\n(.*?)\n\s*end", text, re.S):
+        ports = re.findall(r"connect \\[AB] (\S+)", cell.group(1))
+        assert len(ports) == 2
+        n += not any(re.fullmatch(r"\d+'[01x-]+", port) for port in ports)
+    return n
+
+
+def test_spatial_weights_take_no_multiplier_in_cells_of_4():
+    """The default cells of 4 columns take the 16 spatial-weight products (8 banks, two weights each)
+    by shift-and-add (the weights are 1, 3, 5, 7 eighths), as README's datapath says; cells of another
+    width multiply (the general path): 16 more products of two signals, the rest of the engine alike.
+    Equality with golden cannot tell the two apart (the same integers), only the hardware built."""
+    general = DescriptorParams(region=8, subregions=4, desc_bins=8, arithmetic="int")      # cells of 2
+    assert _signal_products(SMALL, general) - _signal_products(SMALL) == 16
 
 
 @pytest.mark.parametrize("region, subregions, bins", [(8, 2, 32), (8, 4, 8)])
