@@ -38,12 +38,13 @@ def orimag_words(orimag, o):
 
 
 def run_engine(cfg, orimag, feats, feature_cycles, *, frames=None, max_cycles=None, stall=0.0, seed=0,
-               params=None, gap=1, hold=0):
+               params=None, gap=1, hold=0, out_cycles=None):
     """Simulate a :class:`DescriptorEngine` (pysim): octave ``o``'s OriMag words from cycle 0, one per
     cycle (``orimag``: one golden OriMag pyramid per frame, streamed one after the other), feature ``k``
     offered in cycle ``feature_cycles[k]`` (whether or not it is taken: ``features.ready`` is always 1);
     ``gap``: cycles per word of octave 0 (octave o: ``gap * 4**o``, the rate a camera gives each octave);
-    ``hold``: the sink refuses every word for its first ``hold`` cycles.
+    ``hold``: the sink refuses every word for its first ``hold`` cycles; ``out_cycles``: a list that
+    gets the cycle of each record's last byte, in output order.
     Returns ``(records, status)``: the output as DESCRIPTOR_DTYPE (sort_descriptors order) and the
     final monitors."""
     eng = DescriptorEngine(cfg) if params is None else DescriptorEngine(cfg, params)
@@ -104,6 +105,8 @@ def run_engine(cfg, orimag, feats, feature_cycles, *, frames=None, max_cycles=No
                 assert p.first == (len(cur) == 1)
                 if p.last:
                     got.append((p.feature, p.frame, p.theta, cur))
+                    if out_cycles is not None:
+                        out_cycles.append(cycle)
                     cur = []
             quiet = 0 if ctx.get(eng.busy) else quiet + 1
             if cycle > max_cycles:
@@ -153,6 +156,22 @@ def _offered_at_age(cfg, low, age):
     """A cycle (mid-row, at one word per cycle) in which ``low + age`` rows of octave 0 are complete:
     a feature whose oldest row is ``low``, offered then, is picked ``age`` rows after that row."""
     return (low + age) * cfg.width + 20
+
+
+def test_a_feature_waits_for_its_own_rows_only(small_frame):
+    """A feature whose region ends one row above the frame's last (``y + pad = H - 2``) needs rows 0 ..
+    H - 2 only: at a camera's pace (40 cycles per word: a row takes 1,920 cycles; the record's last byte
+    comes about 1,330 cycles after the rows it needs) its record is out before the frame's last row is
+    complete. Waiting for that row too (the needed-row clamp one row off) gives the same bytes, one row
+    later."""
+    cfg, g, gap = SMALL, small_frame, 40
+    f = empty_features(1)
+    f["octave"], f["scale"], f["x"], f["y"] = 0, 2, 24, cfg.height - 2 - gd.tables(cfg).pad
+    ends = []
+    got, _ = run_engine(cfg, g.orimag, f, np.array([5]), gap=gap, out_cycles=ends)
+    assert np.array_equal(got, gd.descriptor_records(g.orimag, f, cfg))
+    last_word = (cfg.width * cfg.height - 1) * gap           # the cycle octave 0's last word is offered
+    assert len(ends) == len(got) and ends[-1] < last_word
 
 
 def test_small_frame_equals_golden(small_frame):
