@@ -19,7 +19,7 @@ from amaranth.sim import Simulator
 from golden import descriptor_int as gd
 from golden import pipeline
 from golden.config import SiftConfig
-from golden.descriptor_params import DESCRIPTOR_PRESETS, DescriptorParams
+from golden.descriptor_params import DEFAULT_PARAMS, DESCRIPTOR_PRESETS, DescriptorParams
 from golden.features import DESCRIPTOR_DTYPE, empty_features, sort_descriptors
 from hdl.descriptor import DescriptorEngine, descriptor_pass_cycles, feature_cycles
 
@@ -38,7 +38,7 @@ def orimag_words(orimag, o):
 
 
 def run_engine(cfg, orimag, feats, feature_cycles, *, frames=None, max_cycles=None, stall=0.0, seed=0,
-               params=None, gap=1, hold=0, out_cycles=None):
+               params=DEFAULT_PARAMS, gap=1, hold=0, out_cycles=None):
     """Simulate a :class:`DescriptorEngine` (pysim): octave ``o``'s OriMag words from cycle 0, one per
     cycle (``orimag``: one golden OriMag pyramid per frame, streamed one after the other), feature ``k``
     offered in cycle ``feature_cycles[k]`` (whether or not it is taken: ``features.ready`` is always 1);
@@ -47,7 +47,7 @@ def run_engine(cfg, orimag, feats, feature_cycles, *, frames=None, max_cycles=No
     gets the cycle of each record's last byte, in output order.
     Returns ``(records, status)``: the output as DESCRIPTOR_DTYPE (sort_descriptors order) and the
     final monitors."""
-    eng = DescriptorEngine(cfg) if params is None else DescriptorEngine(cfg, params)
+    eng = DescriptorEngine(cfg, params)
     sim = Simulator(eng)
     sim.add_clock(1e-8)
     frames = [0] * len(feats) if frames is None else frames
@@ -366,12 +366,11 @@ def test_feature_overwritten_during_its_orientation_pass(tall_frame):
     assert st["dropped_late"] == 1 and st["late"] == 1 and st["features"] == 2
 
 
-def test_cycle_monitors_saturate():
+def test_cycle_monitors_saturate(small_frame):
     """The output refused for 70,000 cycles: the third descriptor finds both normaliser banks full and
     waits in its hand-over longer than its 16-bit cycle counters can count, so the descriptor-pass and
     feature maxima read 65,535 (saturated, not wrapped); released, every descriptor is still exact."""
-    cfg = SMALL
-    g = pipeline.run(photo("coffee", (cfg.width, cfg.height)), cfg)
+    cfg, g = SMALL, small_frame
     f = empty_features(3)
     f["octave"], f["scale"], f["x"], f["y"] = 0, 2, [12, 24, 36], 16
     want = gd.descriptor_records(g.orimag, f, cfg)
@@ -382,13 +381,12 @@ def test_cycle_monitors_saturate():
     assert st["desc_cycles_min"] == descriptor_pass_cycles()
 
 
-def test_features_of_a_frame_not_yet_begun_wait_for_it():
+def test_features_of_a_frame_not_yet_begun_wait_for_it(small_frame):
     """Frame 1's features offered while frame 0 still streams (a frame number one ahead of the
     window's, not a frame already seen): they wait for frame 1 to begin and for their rows, and every
     descriptor is exact."""
     cfg = SMALL
-    imgs = [photo("coffee", (cfg.width, cfg.height)), photo("astronaut", (cfg.width, cfg.height))]
-    gs = [pipeline.run(im, cfg) for im in imgs]
+    gs = [small_frame, pipeline.run(photo("astronaut", (cfg.width, cfg.height)), cfg)]
     n = cfg.width * cfg.height
     f = gs[1].features
     t = 10 * n // 2 + np.arange(len(f))                                 # in the middle of frame 0
@@ -397,12 +395,12 @@ def test_features_of_a_frame_not_yet_begun_wait_for_it():
     assert st["dropped_late"] == st["dropped_full"] == 0
 
 
-def test_frames_past_the_fourth():
+def test_frames_past_the_fourth(small_frame):
     """Five frames through the windows (the engine remembers where four frames begin, by the frame
     number mod 4): the features of frame 4, offered as it begins, wait for their rows and are exact."""
     cfg = SMALL
-    names = ["coffee", "astronaut", "camera", "coins", "coffee"]
-    gs = [pipeline.run(photo(nm, (cfg.width, cfg.height)), cfg) for nm in names]
+    others = [pipeline.run(photo(nm, (cfg.width, cfg.height)), cfg) for nm in ("astronaut", "camera", "coins")]
+    gs = [small_frame, *others, small_frame]                        # coffee first and last
     n = cfg.width * cfg.height
     f = gs[4].features
     got, st = run_engine(cfg, [g.orimag for g in gs], f, 4 * n + 5 + np.arange(len(f)), frames=[4] * len(f))
@@ -430,10 +428,10 @@ def test_feature_overwritten_during_a_descriptor_pass_with_orientations_left(tal
     assert st["desc_cycles_min"] == descriptor_pass_cycles()      # the corrupt pass never reached READOUT's end
 
 
-def _signal_products(cfg, params=None):
+def _signal_products(cfg, params=DEFAULT_PARAMS):
     """The engine's multiplications of two signals: RTLIL ``$mul`` cells with no constant operand (the
     candidates for hardware multipliers; a product by a constant is shifts and adds)."""
-    text = rtlil.convert(DescriptorEngine(cfg, params) if params else DescriptorEngine(cfg), emit_src=False)
+    text = rtlil.convert(DescriptorEngine(cfg, params), emit_src=False)
     n = 0
     for cell in re.finditer(r"cell \$mul \S+\n(.*?)\n\s*end", text, re.S):
         ports = re.findall(r"connect \\[AB] (\S+)", cell.group(1))
