@@ -412,7 +412,9 @@ def test_feature_overwritten_during_a_descriptor_pass_with_orientations_left(tal
     """A feature with more than one orientation, picked with its oldest row 55 rows back: its
     orientation pass ends in time, but rows overwrite it during its first descriptor pass, so it is
     dropped as late there (no descriptor) and its remaining orientations are taken from the peak finder
-    and discarded; the engine then describes the next feature exactly."""
+    and discarded (FLUSH); the engine then describes the next feature exactly. ``work_cycles`` counts
+    every cycle spent on either feature, FLUSH's included: a feature's own counter reads one fewer than
+    its cycles (it reports in its last cycle, before counting it)."""
     cfg, g = TALL, tall_frame
     t = gd.tables(cfg)
     recs = gd.descriptor_records(g.orimag, g.features, cfg)
@@ -426,6 +428,8 @@ def test_feature_overwritten_during_a_descriptor_pass_with_orientations_left(tal
     assert np.array_equal(got, gd.descriptor_records(g.orimag, later, cfg))
     assert st["dropped_late"] == 1 and st["features"] == 2
     assert st["desc_cycles_min"] == descriptor_pass_cycles()      # the corrupt pass never reached READOUT's end
+    assert st["feature_cycles_max"] == feature_cycles(cfg, orientations=len(got))     # the later feature
+    assert st["work_cycles"] == (st["feature_cycles_min"] + 1) + (st["feature_cycles_max"] + 1)
 
 
 def _signal_products(cfg, params=DEFAULT_PARAMS):
