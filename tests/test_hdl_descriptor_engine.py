@@ -174,6 +174,23 @@ def test_a_feature_waits_for_its_own_rows_only(small_frame):
     assert len(ends) == len(got) and ends[-1] < last_word
 
 
+def test_window_of_exactly_the_rows_it_must_hold(small_frame):
+    """The smallest window the engine accepts: 64 rows with 22 guard rows hold exactly a region's 41
+    rows, the row being written and the guard (2 pad + 2 + 22 = 64). Accepted, and features described
+    exactly with it; one guard row more is refused."""
+    cfg = SMALL.replace(desc_guard_rows=22)
+    assert 2 * gd.tables(cfg).pad + 2 + cfg.desc_guard_rows == cfg.desc_window_rows == 64
+    with pytest.raises(ValueError, match=re.escape("must hold a region's 41 rows, the row being written and "
+                                                   "the 23 guard rows: at least 65")):
+        DescriptorEngine(SMALL.replace(desc_guard_rows=23))
+    f = empty_features(3)
+    f["octave"], f["scale"], f["x"], f["y"] = 0, 2, [12, 24, 36], 16
+    want = gd.descriptor_records(small_frame.orimag, f, cfg)
+    got, st = run_engine(cfg, small_frame.orimag, f, np.arange(3) * 900 + cfg.width * cfg.height + 5)
+    assert len(want) >= 3 and np.array_equal(got, want)
+    assert st["dropped_late"] == st["dropped_full"] == 0
+
+
 def test_small_frame_equals_golden(small_frame):
     """Every feature of a 48x32 frame (the features offered after the frame, spaced): the records equal
     golden's byte for byte, features with extra orientations occur, and the engine's cycle counters
