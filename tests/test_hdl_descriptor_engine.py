@@ -270,6 +270,30 @@ def test_paper_descriptor_params(small_frame):
     assert st["feature_cycles_min"] == st["feature_cycles_max"] == feature_cycles(SMALL, p)
 
 
+def test_flat_and_faint_regions():
+    """Octave 0 flat (every magnitude 0), octave 1 faint (magnitudes 0 or 1), octave 2 random over the
+    whole range, a feature at each centre: the flat one's histograms are all zero (orientation 0, every
+    byte 0), the faint one's stay so small that the block floating point shifts nothing (a sum one unit
+    off changes its bytes); byte for byte golden's."""
+    cfg = SMALL
+    rng = np.random.default_rng(3)
+    orimag = _random_orimag(cfg, 7)
+    orimag[0] = (np.zeros_like(orimag[0][0]), orimag[0][1])
+    orimag[1] = (rng.integers(0, 2, orimag[1][0].shape), orimag[1][1])
+    f = empty_features(cfg.octaves)
+    for o in range(cfg.octaves):
+        w, h = cfg.octave_size(o)
+        f[o]["octave"], f[o]["scale"], f[o]["x"], f[o]["y"] = o, 2, w // 2, h // 2
+    want = gd.descriptor_records(orimag, f, cfg)
+    flat = want[want["octave"] == 0]
+    assert len(flat) == 1 and flat["theta"][0] == 0 and not flat["desc"].any()
+    _, raw = gd.histograms(orimag, f[1:2], cfg)
+    assert 0 < raw.max() < 1 << gd.HIST_BITS
+    n = cfg.width * cfg.height
+    got, st = run_engine(cfg, orimag, f, np.arange(len(f)) * 3 + n + 5)
+    assert np.array_equal(got, want)
+
+
 def test_two_frames_back_to_back():
     """Two frames through the windows one after the other at a camera's pace (a word of octave 0 every
     20 cycles), each frame's features tagged with its number and offered while the next frame streams
