@@ -333,6 +333,9 @@ def test_late_rule_at_its_boundary(tall_frame):
 def test_constructor_checks():
     with pytest.raises(ValueError, match="bilinear"):
         DescriptorEngine(SMALL, DescriptorParams(mag_interp="nearest"))
+    # the integer descriptor's own checks come first, on the parameters given
+    with pytest.raises(ValueError, match="needs a power-of-two quant, got 500"):
+        DescriptorEngine(SMALL, DescriptorParams(quant=500, mag_interp="nearest", arithmetic="int"))
     with pytest.raises(ValueError, match=re.escape("desc_window_rows (32) must hold a region's 41 rows, the row "
                                                    "being written and the 4 guard rows: at least 46")):
         DescriptorEngine(SMALL.replace(desc_window_rows=32))

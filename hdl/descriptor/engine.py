@@ -86,14 +86,13 @@ def feature_cycles(cfg, params=DEFAULT_PARAMS, orientations: int = 1) -> int:
 
 def check_params(cfg, params):
     """What the engine implements of :class:`golden.descriptor_params.DescriptorParams` (ValueError else)."""
-    gd.tables(cfg, params)                      # the integer descriptor's own checks
+    pad = gd.tables(cfg, params).pad            # the integer descriptor's own checks first
     if params.mag_interp != "bilinear":
         raise ValueError("the descriptor engine samples the magnitude bilinearly (mag_interp='bilinear')")
     if params.subregions < 2 or params.desc_bins % 2 or params.region % 2:
         raise ValueError("the descriptor engine needs >= 2 sub-regions, an even region and an even bin count")
     if params.subregions ** 2 * params.desc_bins != 128:
         raise ValueError("the descriptor engine emits 128-byte descriptors (subregions**2 * desc_bins == 128)")
-    pad = gd.tables(cfg, params).pad
     need = 2 * pad + 2 + cfg.desc_guard_rows
     if cfg.desc_window_rows < need:
         raise ValueError(f"desc_window_rows ({cfg.desc_window_rows}) must hold a region's {2 * pad + 1} rows, the "
