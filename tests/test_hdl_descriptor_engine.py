@@ -372,14 +372,14 @@ def _border_features(cfg):
     return f
 
 
-@pytest.mark.parametrize("size, early", [((48, 32), False), ((34, 30), False), ((48, 32), True)])
+@pytest.mark.parametrize("size, early", [((48, 32), False), ((35, 30), False), ((48, 32), True)])
 def test_full_range_magnitudes_and_features_at_the_borders(size, early):
     """Random OriMag words with magnitudes up to 1023 and drawn features at every corner and edge of
     every octave (so that samples fall outside the image on each side: zero magnitude, the orientation
     of the nearest edge pixel), with offsets of both signs and several scales: byte for byte golden's.
-    34x30 gives octaves of odd width and height (17x15, 9x8: the window's two column banks end
-    unevenly), widths one more than a power of two (the column counter's largest value, 16 or 8, needs
-    a bit more than the one before it).
+    35x30 gives octaves of odd width or height (35x30, 18x15, 9x8: the window's two column banks end
+    unevenly), widths 3, 2 and 1 mod 4 (48x32 gives 0) and one (9) one more than a power of two (the
+    column counter's largest value, 8, needs a bit more than the one before it).
     ``early``: the features offered at cycle 0 and the words at a camera's pace (one of octave 0 every
     20 cycles), so that each region waits for its last row, which here (unlike OriMag's zero border)
     carries data."""
