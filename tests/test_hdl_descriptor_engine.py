@@ -330,6 +330,24 @@ def test_late_rule_at_its_boundary(tall_frame):
     assert st["dropped_late"] == 3
 
 
+def test_late_rule_for_regions_above_the_frame():
+    """A 48x60 frame, exactly the window's 64 - 4 rows: after the whole frame, a feature whose region
+    begins above the frame (``y < pad``: its oldest row is the frame's first) is 60 rows old and late,
+    as is ``y = pad``; ``y = pad + 1`` is kept (random OriMag words, offered after the frame)."""
+    cfg = SiftConfig(width=48, height=60)
+    t = gd.tables(cfg)
+    assert cfg.desc_window_rows - cfg.desc_guard_rows == cfg.height and t.pad == 20
+    orimag = _random_orimag(cfg, 5)
+    ys = np.array([10, 19, 20, 21])
+    f = empty_features(len(ys))
+    f["octave"], f["scale"], f["x"], f["y"] = 0, 2, 24, ys
+    got, st = run_engine(cfg, orimag, f, np.arange(len(f)) + cfg.width * cfg.height + 5)
+    late = cfg.height - np.maximum(ys - t.pad, 0) >= cfg.desc_window_rows - cfg.desc_guard_rows
+    assert list(late) == [True, True, True, False]
+    assert np.array_equal(got, gd.descriptor_records(orimag, f[~late], cfg))
+    assert st["dropped_late"] == 3
+
+
 def test_constructor_checks():
     with pytest.raises(ValueError, match="bilinear"):
         DescriptorEngine(SMALL, DescriptorParams(mag_interp="nearest"))
