@@ -22,6 +22,7 @@ from golden.config import SiftConfig
 from golden.descriptor_params import DEFAULT_PARAMS, DESCRIPTOR_PRESETS, DescriptorParams
 from golden.features import DESCRIPTOR_DTYPE, empty_features, sort_descriptors
 from hdl.descriptor import DescriptorEngine, descriptor_pass_cycles, feature_cycles
+from hdl.descriptor.engine import DRAIN_CYCLES
 
 from .conftest import photo
 
@@ -428,6 +429,8 @@ def test_feature_overwritten_during_its_orientation_pass(tall_frame):
     got, st = run_engine(cfg, g.orimag, f, np.array(offered))
     assert np.array_equal(got, gd.descriptor_records(g.orimag, f[1:], cfg))
     assert st["dropped_late"] == 1 and st["late"] == 1 and st["features"] == 2
+    # dropped at the end of its orientation pass (oldest row exactly 64 back), not one pass later
+    assert st["feature_cycles_min"] < 3 + DEFAULT_PARAMS.region ** 2 + DRAIN_CYCLES
 
 
 def test_cycle_monitors_saturate(small_frame):
