@@ -295,6 +295,18 @@ def test_flat_and_faint_regions():
     assert np.array_equal(got, want)
 
 
+def test_two_orientation_codes():
+    """``ori_bins`` = 2, the fewest the configuration takes: OriMag codes of one bit (random words),
+    three features, byte for byte golden's."""
+    cfg = SMALL.replace(ori_bins=2)
+    orimag = _random_orimag(cfg, 3)
+    f = empty_features(3)
+    f["octave"], f["scale"], f["x"], f["y"] = 0, 2, [12, 24, 36], 16
+    want = gd.descriptor_records(orimag, f, cfg)
+    got, st = run_engine(cfg, orimag, f, np.arange(3) * 900 + cfg.width * cfg.height + 5)
+    assert len(want) == 3 and np.array_equal(got, want)
+
+
 def test_two_frames_back_to_back():
     """Two frames through the windows one after the other at a camera's pace (a word of octave 0 every
     20 cycles), each frame's features tagged with its number and offered while the next frame streams
