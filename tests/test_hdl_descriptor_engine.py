@@ -487,6 +487,20 @@ def test_frames_past_the_fourth(small_frame):
     assert st["dropped_late"] == st["dropped_full"] == 0
 
 
+def test_the_256th_frame():
+    """Frame numbers are 8 bits, and so is the window's count of frames begun, which is 0 again once
+    256 have begun: that must not read as "no frame yet". 256 frames of random words at 16x16 (one
+    octave); the features of the last (frame 255), offered after it, are described exactly."""
+    cfg = SiftConfig(width=16, height=16, octaves=1, fifo_depths=(127,))
+    orimag = _random_orimag(cfg, 9)
+    f = empty_features(2)
+    f["octave"], f["scale"], f["x"], f["y"] = 0, 2, [4, 11], 8
+    n = cfg.width * cfg.height
+    got, st = run_engine(cfg, [orimag] * 256, f, 256 * n + 5 + np.arange(2) * 900, frames=[255, 255])
+    assert np.array_equal(got, gd.descriptor_records(orimag, f, cfg))
+    assert st["dropped_late"] == st["dropped_full"] == 0
+
+
 def test_feature_overwritten_during_a_descriptor_pass_with_orientations_left(tall_frame):
     """A feature with more than one orientation, picked with its oldest row 55 rows back: its
     orientation pass ends in time, but rows overwrite it during its first descriptor pass, so it is

@@ -166,7 +166,7 @@ class DescriptorEngine(wiring.Component):
             m.d.comb += cur.eq(w.frames - 1)
             dist = Signal(8, name=f"dist{o}")
             m.d.comb += dist.eq(cur - f)
-            started = (w.frames != 0) & ~dist[7]            # frame f began (current or older)
+            started = w.begun & ~dist[7]                    # frame f began (current or older)
             older = started & (dist != 0)
             y = h.feature.y
             need = Signal(ROW_BITS, name=f"need{o}")

@@ -15,7 +15,8 @@ cycle later ``mag[k]`` / ``ori[k]`` (``k = 2 dy + dx``) hold the four pixels, th
 outside the image forced to 0 (the zero padding of :mod:`golden.descriptor_int`).
 
 Status for the scheduler (all in this domain): ``rows`` (rows completed since reset, continuous),
-``frames`` (``first`` pixels seen, mod 256), ``row_in_frame`` (rows completed of the current frame) and
+``frames`` (``first`` pixels seen, mod 256), ``begun`` (sticky: a first pixel has been seen, which
+``frames`` alone cannot say once it wraps to 0 at the 256th frame), ``row_in_frame`` (rows completed of the current frame) and
 ``base``.
 """
 
@@ -56,6 +57,7 @@ class OctaveWindow(wiring.Component):
             "ori": Out(unsigned(self.ori_bits)).array(4),
             "rows": Out(ROW_BITS),
             "frames": Out(8),
+            "begun": Out(1),
             "row_in_frame": Out(ROW_BITS),
             "base": Out(ROW_BITS).array(4),
         })
@@ -85,6 +87,7 @@ class OctaveWindow(wiring.Component):
             m.d.sync += col.eq(wc + 1)
             with m.If(i.p.first):
                 m.d.sync += [Array(self.base)[self.frames[:2]].eq(self.rows), self.frames.eq(self.frames + 1),
+                             self.begun.eq(1),
                              self.row_in_frame.eq(0)]
             with m.If(i.p.eol):
                 m.d.sync += [col.eq(0), self.rows.eq(self.rows + 1),
