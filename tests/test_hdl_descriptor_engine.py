@@ -21,8 +21,7 @@ from golden import pipeline
 from golden.config import SiftConfig
 from golden.descriptor_params import DEFAULT_PARAMS, DESCRIPTOR_PRESETS, DescriptorParams
 from golden.features import DESCRIPTOR_DTYPE, empty_features, sort_descriptors
-from hdl.descriptor import DescriptorEngine, descriptor_pass_cycles, feature_cycles
-from hdl.descriptor.engine import DRAIN_CYCLES
+from hdl.descriptor import DescriptorEngine, descriptor_pass_cycles, feature_cycles, sampling_pass_cycles
 
 from .conftest import photo
 
@@ -153,6 +152,21 @@ def tall_frame():
     return pipeline.run(photo("coffee", (TALL.width, TALL.height)), TALL)
 
 
+def _drawn(x, y, octave=0, scale=2):
+    """Drawn features of one octave and scale at ``x``, ``y`` (broadcast), zero offsets."""
+    x, y = np.broadcast_arrays(x, y)
+    f = empty_features(x.size)
+    f["octave"], f["scale"], f["x"], f["y"] = octave, scale, x.ravel(), y.ravel()
+    return f
+
+
+def _late_after_frame(cfg, ys):
+    """Which octave-0 features at rows ``ys``, offered after a whole frame, the late rule drops: their
+    oldest row (``y - pad``, the frame's first if above it) is window - guard rows back or more."""
+    low = np.maximum(np.asarray(ys, dtype=np.int64) - gd.tables(cfg).pad, 0)
+    return cfg.height - low >= cfg.desc_window_rows - cfg.desc_guard_rows
+
+
 def _offered_at_age(cfg, low, age):
     """A cycle (mid-row, at one word per cycle) in which ``low + age`` rows of octave 0 are complete:
     a feature whose oldest row is ``low``, offered then, is picked ``age`` rows after that row."""
@@ -166,8 +180,7 @@ def test_a_feature_waits_for_its_own_rows_only(small_frame):
     complete. Waiting for that row too (the needed-row clamp one row off) gives the same bytes, one row
     later."""
     cfg, g, gap = SMALL, small_frame, 40
-    f = empty_features(1)
-    f["octave"], f["scale"], f["x"], f["y"] = 0, 2, 24, cfg.height - 2 - gd.tables(cfg).pad
+    f = _drawn(24, cfg.height - 2 - gd.tables(cfg).pad)
     ends = []
     got, _ = run_engine(cfg, g.orimag, f, np.array([5]), gap=gap, out_cycles=ends)
     assert np.array_equal(got, gd.descriptor_records(g.orimag, f, cfg))
@@ -184,8 +197,7 @@ def test_window_of_exactly_the_rows_it_must_hold(small_frame):
     with pytest.raises(ValueError, match=re.escape("must hold a region's 41 rows, the row being written and "
                                                    "the 23 guard rows: at least 65")):
         DescriptorEngine(SMALL.replace(desc_guard_rows=23))
-    f = empty_features(3)
-    f["octave"], f["scale"], f["x"], f["y"] = 0, 2, [12, 24, 36], 16
+    f = _drawn([12, 24, 36], 16)
     want = gd.descriptor_records(small_frame.orimag, f, cfg)
     got, st = run_engine(cfg, small_frame.orimag, f, np.arange(3) * 900 + cfg.width * cfg.height + 5)
     assert len(want) >= 3 and np.array_equal(got, want)
@@ -246,11 +258,7 @@ def test_late_features_are_dropped_and_counted(tall_frame):
     f = g.features
     n = cfg.width * cfg.height
     got, st = run_engine(cfg, g.orimag, f, np.arange(len(f)) + n + 5)
-    t = gd.tables(cfg)
-    rows_done = [cfg.octave_size(o)[1] for o in range(cfg.octaves)]
-    low = np.maximum(f["y"].astype(int) - t.pad, 0)
-    late = rows_done[0] - low >= cfg.desc_window_rows - cfg.desc_guard_rows
-    late &= f["octave"] == 0            # octaves 1, 2 are 48 and 24 rows: they fit
+    late = _late_after_frame(cfg, f["y"]) & (f["octave"] == 0)      # octaves 1, 2 are 48 and 24 rows: they fit
     assert 0 < late.sum() < len(f)
     want = gd.descriptor_records(g.orimag, f[~late], cfg)
     assert np.array_equal(got, want)
@@ -291,7 +299,7 @@ def test_flat_and_faint_regions():
     _, raw = gd.histograms(orimag, f[1:2], cfg)
     assert 0 < raw.max() < 1 << gd.HIST_BITS
     n = cfg.width * cfg.height
-    got, st = run_engine(cfg, orimag, f, np.arange(len(f)) * 3 + n + 5)
+    got, _ = run_engine(cfg, orimag, f, np.arange(len(f)) * 3 + n + 5)
     assert np.array_equal(got, want)
 
 
@@ -300,10 +308,9 @@ def test_two_orientation_codes():
     three features, byte for byte golden's."""
     cfg = SMALL.replace(ori_bins=2)
     orimag = _random_orimag(cfg, 3)
-    f = empty_features(3)
-    f["octave"], f["scale"], f["x"], f["y"] = 0, 2, [12, 24, 36], 16
+    f = _drawn([12, 24, 36], 16)
     want = gd.descriptor_records(orimag, f, cfg)
-    got, st = run_engine(cfg, orimag, f, np.arange(3) * 900 + cfg.width * cfg.height + 5)
+    got, _ = run_engine(cfg, orimag, f, np.arange(3) * 900 + cfg.width * cfg.height + 5)
     assert len(want) == 3 and np.array_equal(got, want)
 
 
@@ -331,13 +338,11 @@ def test_late_rule_at_its_boundary(tall_frame):
     rows written, a 64-row window, 4 guard rows) a feature is late when its first row ``y - pad`` is at
     most 96 - 60 = 36: y = 56 (first row 36) is the last one dropped, y = 57 the first one kept."""
     cfg, g = TALL, tall_frame
-    t = gd.tables(cfg)
     ys = np.array([54, 55, 56, 57, 58, 70])
-    f = empty_features(len(ys))
-    f["octave"], f["scale"], f["x"], f["y"] = 0, 2, 24, ys
+    f = _drawn(24, ys)
     n = cfg.width * cfg.height
     got, st = run_engine(cfg, g.orimag, f, np.arange(len(f)) + n + 5)
-    late = cfg.height - (ys - t.pad) >= cfg.desc_window_rows - cfg.desc_guard_rows
+    late = _late_after_frame(cfg, ys)
     assert list(late) == [True, True, True, False, False, False]
     assert np.array_equal(got, gd.descriptor_records(g.orimag, f[~late], cfg))
     assert st["dropped_late"] == 3
@@ -352,10 +357,9 @@ def test_late_rule_for_regions_above_the_frame():
     assert cfg.desc_window_rows - cfg.desc_guard_rows == cfg.height and t.pad == 20
     orimag = _random_orimag(cfg, 5)
     ys = np.array([10, 19, 20, 21])
-    f = empty_features(len(ys))
-    f["octave"], f["scale"], f["x"], f["y"] = 0, 2, 24, ys
+    f = _drawn(24, ys)
     got, st = run_engine(cfg, orimag, f, np.arange(len(f)) + cfg.width * cfg.height + 5)
-    late = cfg.height - np.maximum(ys - t.pad, 0) >= cfg.desc_window_rows - cfg.desc_guard_rows
+    late = _late_after_frame(cfg, ys)
     assert list(late) == [True, True, True, False]
     assert np.array_equal(got, gd.descriptor_records(orimag, f[~late], cfg))
     assert st["dropped_late"] == 3
@@ -433,8 +437,7 @@ def test_feature_overwritten_during_its_orientation_pass(tall_frame):
     its queues: a feature offered after the frame is then described exactly."""
     cfg, g = TALL, tall_frame
     t = gd.tables(cfg)
-    f = empty_features(2)
-    f["octave"], f["scale"], f["x"], f["y"] = 0, 2, 24, [30, 80]
+    f = _drawn(24, [30, 80])
     low = 30 - t.pad
     assert low == 10 and cfg.desc_window_rows - cfg.desc_guard_rows - 1 == 59
     offered = [_offered_at_age(cfg, low, 59), cfg.width * cfg.height + 5]   # age 59: not late
@@ -442,7 +445,7 @@ def test_feature_overwritten_during_its_orientation_pass(tall_frame):
     assert np.array_equal(got, gd.descriptor_records(g.orimag, f[1:], cfg))
     assert st["dropped_late"] == 1 and st["late"] == 1 and st["features"] == 2
     # dropped at the end of its orientation pass (oldest row exactly 64 back), not one pass later
-    assert st["feature_cycles_min"] < 3 + DEFAULT_PARAMS.region ** 2 + DRAIN_CYCLES
+    assert st["feature_cycles_min"] < sampling_pass_cycles()
 
 
 def test_cycle_monitors_saturate(small_frame):
@@ -450,8 +453,7 @@ def test_cycle_monitors_saturate(small_frame):
     waits in its hand-over longer than its 16-bit cycle counters can count, so the descriptor-pass and
     feature maxima read 65,535 (saturated, not wrapped); released, every descriptor is still exact."""
     cfg, g = SMALL, small_frame
-    f = empty_features(3)
-    f["octave"], f["scale"], f["x"], f["y"] = 0, 2, [12, 24, 36], 16
+    f = _drawn([12, 24, 36], 16)
     want = gd.descriptor_records(g.orimag, f, cfg)
     n = cfg.width * cfg.height
     got, st = run_engine(cfg, g.orimag, f, np.arange(3) + n + 5, hold=70_000)
@@ -493,8 +495,7 @@ def test_the_256th_frame():
     octave); the features of the last (frame 255), offered after it, are described exactly."""
     cfg = SiftConfig(width=16, height=16, octaves=1, fifo_depths=(127,))
     orimag = _random_orimag(cfg, 9)
-    f = empty_features(2)
-    f["octave"], f["scale"], f["x"], f["y"] = 0, 2, [4, 11], 8
+    f = _drawn([4, 11], 8)
     n = cfg.width * cfg.height
     got, st = run_engine(cfg, [orimag] * 256, f, 256 * n + 5 + np.arange(2) * 900, frames=[255, 255])
     assert np.array_equal(got, gd.descriptor_records(orimag, f, cfg))

@@ -2,7 +2,8 @@
 dominant orientation and the 128-byte descriptor of every feature, bit-exact with
 :mod:`golden.descriptor_int`, from OriMag's streams (:class:`~.window.OctaveWindow`) and Kp's features."""
 
-from .engine import DescriptorEngine, check_params, descriptor_pass_cycles, feature_cycles
+from .engine import DescriptorEngine, check_params, descriptor_pass_cycles, feature_cycles, sampling_pass_cycles
 from .window import OctaveWindow
 
-__all__ = ["DescriptorEngine", "OctaveWindow", "check_params", "descriptor_pass_cycles", "feature_cycles"]
+__all__ = ["DescriptorEngine", "OctaveWindow", "check_params", "descriptor_pass_cycles", "feature_cycles",
+           "sampling_pass_cycles"]

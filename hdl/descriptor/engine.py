@@ -41,8 +41,8 @@ its OriMag input is produced)::
   sampler goes on with the next pass while the bytes are computed; a small header queue pairs each
   descriptor's bytes with its feature and angle on ``o``.
 
-Cycles (:func:`descriptor_pass_cycles`, :func:`feature_cycles`; measured by ``status`` and checked by
-tests/test_hdl_descriptor_engine.py): one descriptor pass takes ``3 + 256 + 6 + 128 = 393`` (angle to
+Cycles (:func:`sampling_pass_cycles`, :func:`descriptor_pass_cycles`, :func:`feature_cycles`; measured
+by ``status`` and checked by tests/test_hdl_descriptor_engine.py): one descriptor pass takes ``3 + 256 + 6 + 128 = 393`` (angle to
 A, B and the grid's start, the samples, the pipeline's drain, the 128 sums handed over) when the
 normaliser takes them at once; a feature with ``k`` orientations ``3 + 256 + 6 + 36 + (PeakFinder's
 cycles - 36) + 393 k`` = 847 for one (the peak finder's further angles are ready before they are asked
@@ -65,7 +65,7 @@ from .normalise import Normaliser
 from .peaks import PeakFinder, peak_cycles
 from .window import ROW_BITS, OctaveWindow
 
-__all__ = ["DescriptorEngine", "check_params", "descriptor_pass_cycles", "feature_cycles"]
+__all__ = ["DescriptorEngine", "check_params", "sampling_pass_cycles", "descriptor_pass_cycles", "feature_cycles"]
 
 #: Cycles the sampler pipeline needs to drain after its last sample (stages 1-6 and the accumulate).
 DRAIN_CYCLES = 6
@@ -73,14 +73,20 @@ DRAIN_CYCLES = 6
 HIST_BITS_ORI = 22      # one orientation bin: 256 samples of at most 14 bits
 
 
+def sampling_pass_cycles(params=DEFAULT_PARAMS) -> int:
+    """Cycles of one pass of the sampler over the grid (set-up, the samples, the pipeline's drain):
+    265 at the default; the orientation pass is this, a descriptor pass this and its 128 sums."""
+    return 3 + params.region ** 2 + DRAIN_CYCLES
+
+
 def descriptor_pass_cycles(params=DEFAULT_PARAMS) -> int:
     """Cycles of one descriptor pass with nothing waiting (module docstring): 393 at the default."""
-    return 3 + params.region ** 2 + DRAIN_CYCLES + params.subregions ** 2 * params.desc_bins
+    return sampling_pass_cycles(params) + params.subregions ** 2 * params.desc_bins
 
 
 def feature_cycles(cfg, params=DEFAULT_PARAMS, orientations: int = 1) -> int:
     """Cycles of one feature with ``orientations`` orientations and nothing waiting: 847 for one."""
-    return (3 + params.region ** 2 + DRAIN_CYCLES + cfg.ori_bins + (peak_cycles(cfg, params) - cfg.ori_bins)
+    return (sampling_pass_cycles(params) + cfg.ori_bins + (peak_cycles(cfg, params) - cfg.ori_bins)
             + orientations * descriptor_pass_cycles(params))
 
 

@@ -16,8 +16,8 @@ outside the image forced to 0 (the zero padding of :mod:`golden.descriptor_int`)
 
 Status for the scheduler (all in this domain): ``rows`` (rows completed since reset, continuous),
 ``frames`` (``first`` pixels seen, mod 256), ``begun`` (sticky: a first pixel has been seen, which
-``frames`` alone cannot say once it wraps to 0 at the 256th frame), ``row_in_frame`` (rows completed of the current frame) and
-``base``.
+``frames`` alone cannot say once it wraps to 0 at the 256th frame), ``row_in_frame`` (rows completed
+of the current frame) and ``base``.
 """
 
 from __future__ import annotations
