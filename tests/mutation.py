@@ -14,7 +14,9 @@ are listed in ``DIR/BLOCK/survivors.txt`` with their diffs (``mutmut show``) for
 its last digit), for blocks too large to run whole in the time at hand; the summary says so.
 ``--every K --rest`` runs the other mutants, so that a sample and its rest together cover the block;
 ``--digits D`` the mutants whose number ends in one of the digits ``D`` (``--digits 5`` after an
-``--every 10`` run: a second tenth).
+``--every 10`` run: a second tenth). ``--names GLOB`` (repeatable) the mutants whose names match
+(``mutmut run``'s own patterns, e.g. ``'*x_check_params__mutmut_*'``: one function's mutants, after an
+edit renumbered them).
 
 The root ``pyproject.toml``'s ``[tool.mutmut]`` runs every block in one ``mutmut run`` instead (slower:
 every mutant then meets all the blocks' tests).
@@ -23,6 +25,7 @@ every mutant then meets all the blocks' tests).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import shutil
 import subprocess
@@ -94,39 +97,48 @@ def results(d: Path) -> dict[str, str]:
 SAMPLES = {1: "0123456789", 2: "02468", 5: "05", 10: "0"}
 
 
-def _digits(every: int, rest: bool, digits: str = "") -> str:
-    """The last digits of the mutants a run takes: ``digits``, or ``every``'s sample (its complement with
-    ``rest``)."""
-    if digits:
-        return digits
-    return "".join(d for d in SAMPLES[1] if d not in SAMPLES[every]) if rest else SAMPLES[every]
+@dataclasses.dataclass(frozen=True)
+class Selection:
+    """Which mutants a run takes (the command line's ``--every``, ``--rest``, ``--digits``, ``--names``)."""
+    every: int = 1
+    rest: bool = False
+    digits: str = ""
+    names: tuple = ()
+
+    def _digits(self) -> str:
+        """The last digits of the mutants the run takes: ``digits``, or ``every``'s sample (its
+        complement with ``rest``)."""
+        if self.digits:
+            return self.digits
+        return "".join(d for d in SAMPLES[1] if d not in SAMPLES[self.every]) if self.rest else SAMPLES[self.every]
+
+    def patterns(self) -> list[str]:
+        """``mutmut run``'s mutant-name patterns (none: every mutant)."""
+        if self.names:
+            return list(self.names)
+        ds = self._digits()
+        return [] if set(ds) == set(SAMPLES[1]) else [f"*__mutmut_*[{ds}]"]
+
+    def label(self) -> str:
+        if self.names:
+            return "names " + " ".join(self.names)
+        if self.digits:
+            return f"last digit in {self.digits}"
+        if self.every == 1:
+            return "all"
+        return f"all but 1 in {self.every}" if self.rest else f"1 in {self.every}"
 
 
-def _sample(every: int, rest: bool, digits: str = "") -> list[str]:
-    """``mutmut run``'s mutant-name patterns (none: every mutant)."""
-    ds = _digits(every, rest, digits)
-    return [] if set(ds) == set(SAMPLES[1]) else [f"*__mutmut_*[{ds}]"]
-
-
-def _label(every: int, rest: bool, digits: str = "") -> str:
-    if digits:
-        return f"last digit in {digits}"
-    if every == 1:
-        return "all"
-    return f"all but 1 in {every}" if rest else f"1 in {every}"
-
-
-def run_block(block: str, out: Path, children: int, every: int = 1, rest: bool = False, digits: str = "") -> dict:
+def run_block(block: str, out: Path, children: int, sel: Selection = Selection()) -> dict:
     d = prepare(block, out)
     t = time.time()
     with open(d / "run.log", "w") as log:
-        subprocess.run(["mutmut", "run", "--max-children", str(children), *_sample(every, rest, digits)], cwd=d,
-                       stdout=log, stderr=subprocess.STDOUT)
-    return report_block(block, d, every, time.time() - t, rest, digits)
+        subprocess.run(["mutmut", "run", "--max-children", str(children), *sel.patterns()],
+                       cwd=d, stdout=log, stderr=subprocess.STDOUT)
+    return report_block(block, d, sel, time.time() - t)
 
 
-def report_block(block: str, d: Path, every: int = 1, wall_s: float | None = None,
-                 rest: bool = False, digits: str = "") -> dict:
+def report_block(block: str, d: Path, sel: Selection = Selection(), wall_s: float | None = None) -> dict:
     """The counts and survivors of a block's mutmut directory ``d`` (also after an interrupted run)."""
     res = {n: s for n, s in results(d).items() if s != "not checked"}
     counts = Counter(res.values())
@@ -140,7 +152,7 @@ def report_block(block: str, d: Path, every: int = 1, wall_s: float | None = Non
             "timeout": counts["timeout"], "survived": counts["survived"], "no_tests": counts["no tests"],
             "other": {k: v for k, v in counts.items()
                       if k not in ("killed", "timeout", "survived", "no tests")},
-            "sample": _label(every, rest, digits),
+            "sample": sel.label(),
             "wall_s": None if wall_s is None else round(wall_s, 1)}
 
 
@@ -155,6 +167,8 @@ def main(argv=None) -> int:
                    help="with --every K: run the mutants that --every K leaves out instead")
     p.add_argument("--digits", default="",
                    help="run only the mutants whose number ends in one of these digits (e.g. 5: a tenth)")
+    p.add_argument("--names", action="append", default=[], metavar="GLOB",
+                   help="run only the mutants whose names match (repeatable; mutmut's patterns)")
     p.add_argument("--report", action="store_true",
                    help="only recount the blocks already run in DIR (no mutmut run)")
     a = p.parse_args(argv)
@@ -162,6 +176,9 @@ def main(argv=None) -> int:
         p.error("--rest needs --every 2, 5 or 10")
     if a.digits and (not a.digits.isdigit() or a.rest or a.every != 1):
         p.error("--digits takes digits (e.g. 5 or 137), without --every or --rest")
+    if a.names and (a.digits or a.rest or a.every != 1):
+        p.error("--names selects mutants by name, without --digits, --every or --rest")
+    given = Selection(a.every, a.rest, a.digits, tuple(a.names))
     unknown = [b for b in a.blocks if b not in BLOCKS]
     if unknown:
         p.error(f"unknown block {unknown[0]!r} (blocks: {', '.join(BLOCKS)})")
@@ -176,14 +193,14 @@ def main(argv=None) -> int:
                 continue
             # the sample a recount describes is the one its run recorded
             prev = summary.get(b, {})
-            spec = {"every": prev.get("every", a.every), "rest": prev.get("rest", a.rest),
-                    "digits": prev.get("digits", a.digits)}
-            res = report_block(b, a.out / b, spec["every"], prev.get("wall_s"), spec["rest"], spec["digits"])
+            sel = Selection(**{f: prev.get(f, getattr(given, f)) for f in ("every", "rest", "digits", "names")})
+            sel = dataclasses.replace(sel, names=tuple(sel.names))
+            res = report_block(b, a.out / b, sel, prev.get("wall_s"))
         else:
-            spec = {"every": a.every, "rest": a.rest, "digits": a.digits}
+            sel = given
             print(f"{b}: mutating {' '.join(BLOCKS[b][0])} ...", flush=True)
-            res = run_block(b, a.out, a.children, a.every, a.rest, a.digits)
-        res.update(spec)
+            res = run_block(b, a.out, a.children, sel)
+        res.update(dataclasses.asdict(sel), names=list(sel.names))
         # re-read: another run may have written its blocks meanwhile
         summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
         summary[b] = res

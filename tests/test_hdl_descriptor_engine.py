@@ -560,3 +560,21 @@ def test_other_grid_layouts(small_frame, region, subregions, bins):
     n = SMALL.width * SMALL.height
     got, _ = run_engine(SMALL, g.orimag, g.features, np.arange(len(g.features)) * 3 + n + 5, params=p)
     assert len(want) and np.array_equal(got, want)
+
+
+@pytest.mark.parametrize("width, height", [(48, 32), (35, 30)])
+def test_window_memory_is_the_rows_it_keeps(width, height):
+    """Each octave's window is exactly ``desc_window_rows`` rows of its octave's width (rounded up to
+    even: four banks of half-columns), one magnitude and one orientation code per word, as README's
+    area says, and no more: the memories of the elaborated Verilog, for even (48, 24, 12; 18) and odd
+    (35, 9) octave widths. Equality with golden cannot see a window addressed with a wider stride."""
+    from amaranth.back import verilog
+
+    from hdl.descriptor import OctaveWindow
+
+    from .verilog_text import memory_bits
+    cfg = SiftConfig(width=width, height=height)
+    for o in range(cfg.octaves):
+        w = cfg.octave_size(o)[0]
+        win = OctaveWindow(cfg, o)
+        assert memory_bits(verilog.convert(win, name="win")) == cfg.desc_window_rows * (w + w % 2) * win.word_bits
