@@ -128,7 +128,10 @@ def desc_status_layout(cfg) -> data.StructLayout:
     because their rows had left the window before they could start or finish (``dropped_late``, sticky
     ``late``), the deepest each queue has been (``queue_max``), the cycles the engine worked, the
     fewest / most cycles one feature took (all its descriptors) and one descriptor pass took (from its
-    angle to the last of its 128 sums handed to the normaliser), all counters saturating."""
+    angle to the last of its 128 sums handed to the normaliser), all counters saturating. A feature's
+    count is taken in its last cycle, before that cycle is counted: a feature the engine works on for
+    ``c`` cycles reads ``c - 1`` (:func:`hdl.descriptor.feature_cycles` gives that reading, 847 for one
+    orientation), while ``work_cycles`` counts all ``c``."""
     from amaranth.hdl import unsigned
     q = unsigned(max(1, cfg.desc_queue_depth.bit_length()))
     return data.StructLayout({"features": 24, "descriptors": 24, "dropped_full": 16, "dropped_late": 16,

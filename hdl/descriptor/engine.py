@@ -42,11 +42,12 @@ its OriMag input is produced)::
   descriptor's bytes with its feature and angle on ``o``.
 
 Cycles (:func:`sampling_pass_cycles`, :func:`descriptor_pass_cycles`, :func:`feature_cycles`; measured
-by ``status`` and checked by tests/test_hdl_descriptor_engine.py): one descriptor pass takes ``3 + 256 + 6 + 128 = 393`` (angle to
-A, B and the grid's start, the samples, the pipeline's drain, the 128 sums handed over) when the
-normaliser takes them at once; a feature with ``k`` orientations ``3 + 256 + 6 + 36 + (PeakFinder's
-cycles - 36) + 393 k`` = 847 for one (the peak finder's further angles are ready before they are asked
-for), more when the normaliser or the output makes it wait.
+by ``status`` and checked by tests/test_hdl_descriptor_engine.py): one descriptor pass takes ``3 + 256
++ 6 + 128 = 393`` (angle to A, B and the grid's start, the samples, the pipeline's drain, the 128 sums
+handed over) when the normaliser takes them at once; a feature with ``k`` orientations reads ``3 + 256
++ 6 + 36 + (PeakFinder's cycles - 36) + 393 k`` = 847 for one in ``status`` (one cycle fewer than the
+engine spends on it, see :func:`hdl.layouts.desc_status_layout`; the peak finder's further angles are
+ready before they are asked for), more when the normaliser or the output makes it wait.
 """
 
 from __future__ import annotations
@@ -85,7 +86,8 @@ def descriptor_pass_cycles(params=DEFAULT_PARAMS) -> int:
 
 
 def feature_cycles(cfg, params=DEFAULT_PARAMS, orientations: int = 1) -> int:
-    """Cycles of one feature with ``orientations`` orientations and nothing waiting: 847 for one."""
+    """What ``status`` reads for one feature with ``orientations`` orientations and nothing waiting: 847
+    for one (the engine works on it one cycle more: :func:`hdl.layouts.desc_status_layout`)."""
     return (sampling_pass_cycles(params) + cfg.ori_bins + (peak_cycles(cfg, params) - cfg.ori_bins)
             + orientations * descriptor_pass_cycles(params))
 
