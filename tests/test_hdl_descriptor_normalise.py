@@ -42,7 +42,7 @@ def run_norm(H, params=ROOT, backend="pysim", banks=1, items=None, count=None, *
     n = normaliser_values(params)
     items = items_of(H) if items is None else items
     count = H.size if count is None else count
-    dut = Normaliser(cfg, params, banks=banks)
+    dut = Normaliser(params, banks=banks)
     kw.setdefault("max_cycles", 3_000 * (count // n + 1))      # a lost byte fails fast, not after 10M cycles
     res = simulate(dut, {"i": items}, {"o": count}, clocks={"sync": 100e6}, backend=backend, **kw)
     assert res.complete, res.stop_reason
@@ -310,7 +310,7 @@ def test_busy(stall):
     """``busy`` is low before the first value is taken, high from the cycle after it until the cycle in
     which the last byte is taken, then low again."""
     H = random_histograms(np.random.default_rng(3), 1)
-    dut = Normaliser(cfg, ROOT)
+    dut = Normaliser(ROOT)
     res = simulate(dut, {"i": items_of(H)}, {"o": None}, clocks={"sync": 100e6}, backend="pysim", stall=stall,
                    seed=2, monitors=["busy"], busy="busy", quiet_cycles=20, max_cycles=5000)
     assert res.complete
@@ -339,32 +339,32 @@ def test_resynchronises_on_last():
 def test_constructor_checks():
     """Clear ValueErrors for what the datapath cannot do."""
     with pytest.raises(ValueError, match="banks"):
-        Normaliser(cfg, ROOT, banks=3)
+        Normaliser(ROOT, banks=3)
     with pytest.raises(ValueError, match="power-of-two quant"):
-        Normaliser(cfg, dataclasses.replace(ROOT, quant=500.0))
+        Normaliser(dataclasses.replace(ROOT, quant=500.0))
     with pytest.raises(ValueError, match="clamp"):
-        Normaliser(cfg, dataclasses.replace(ROOT, clamp=-0.1))
+        Normaliser(dataclasses.replace(ROOT, clamp=-0.1))
     with pytest.raises(ValueError, match="at most 256 values"):
-        Normaliser(cfg, dataclasses.replace(ROOT, subregions=8, region=16))
+        Normaliser(dataclasses.replace(ROOT, subregions=8, region=16))
     with pytest.raises(ValueError, match="bits of the 45-bit reciprocal"):
-        Normaliser(cfg, dataclasses.replace(ROOT, quant=float(1 << 23)))
+        Normaliser(dataclasses.replace(ROOT, quant=float(1 << 23)))
     with pytest.raises(ValueError, match="even input width"):
         Isqrt(47)
     with pytest.raises(ValueError, match="numerator"):
         Divider(1 << 46, 46, 27)
     with pytest.raises(ValueError, match="q_bits"):
         RoundSqrtByte(0)
-    d = Normaliser(cfg, ROOT)
+    d = Normaliser(ROOT)
     assert (d.values, d.memory_bits, d.acc_bits, d.t_bits, d.d_bits) == (128, 4096, 47, 22, 27)
     # the module docstring's periods, as attributes
-    assert d.period == 591 and Normaliser(cfg, ROOT, banks=2).period == 476
+    assert d.period == 591 and Normaliser(ROOT, banks=2).period == 476
     # the boundaries of what is accepted: a clamp of 0, a 1-bit divisor, any even square-root width
-    assert Normaliser(cfg, dataclasses.replace(ROOT, clamp=0.0)).t_bits == 20
+    assert Normaliser(dataclasses.replace(ROOT, clamp=0.0)).t_bits == 20
     assert Divider(1, 1, 1).qbits == 1 and Isqrt(50).bits == 50
     with pytest.raises(ValueError, match="even input width"):
         Isqrt(7)
     with pytest.raises(ValueError, match="at least one value, got subregions=4, desc_bins=0"):
-        Normaliser(cfg, dataclasses.replace(ROOT, desc_bins=0))
+        Normaliser(dataclasses.replace(ROOT, desc_bins=0))
 
 
 # ---------------------------------------------------------------- Verilator

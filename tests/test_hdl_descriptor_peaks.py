@@ -50,9 +50,7 @@ def run_rtl(hist, cfg=CFG, params=PI, backend="pysim", hist_bits=None, **kw):
     result, the flat output fields)."""
     hist = np.asarray(hist, dtype=np.int64).reshape(-1, cfg.ori_bins)
     dut = PeakFinder(cfg, params, hist_bits=hist_bits)
-    nb = cfg.ori_bins
-    items = pack_fields(peaks_in_layout(dut.hist_bits), value=hist.ravel(),
-                        last=np.tile(np.arange(nb) == nb - 1, len(hist)))
+    items = pack_fields(peaks_in_layout(dut.hist_bits), value=hist.ravel())
     res = simulate(dut, {"i": items}, {"o": None}, clocks={"sync": 100e6}, backend=backend, busy="busy", **kw)
     assert res.complete, res.stop_reason
     f = res.fields("o")
@@ -260,8 +258,8 @@ def test_holds_output_until_ready():
         return int(ctx.get(dut.o.payload.theta)), int(ctx.get(dut.o.payload.bin)), int(ctx.get(dut.o.payload.last))
 
     async def tb(ctx):
-        for k, v in enumerate(h):
-            ctx.set(dut.i.payload, {"value": int(v), "last": k == len(h) - 1})
+        for v in h:
+            ctx.set(dut.i.payload, {"value": int(v)})
             ctx.set(dut.i.valid, 1)
             await ctx.tick().until(dut.i.ready)
         ctx.set(dut.i.valid, 0)

@@ -116,7 +116,7 @@ class DescriptorEngine(wiring.Component):
         self.t = gd.tables(cfg, params)
         self.pad = self.t.pad
         self.peaks = PeakFinder(cfg, params)
-        self.norm = Normaliser(cfg, params, banks=2)    # the next descriptor comes in while one is out
+        self.norm = Normaliser(params, banks=2)    # the next descriptor comes in while one is out
         super().__init__({
             "orimag": In(stream.Signature(orimag_layout(cfg))).array(cfg.octaves),
             "features": In(stream.Signature(tagged_feature_layout(cfg))),
@@ -489,8 +489,7 @@ class DescriptorEngine(wiring.Component):
                         m.d.sync += hist_k.eq(0)
                         m.next = "HIST"
             with m.State("HIST"):           # the 36 bins to the peak finder
-                m.d.comb += [work.eq(1), pk.i.valid.eq(1), pk.i.p.value.eq(hist[hist_k]),
-                             pk.i.p.last.eq(hist_k == cfg.ori_bins - 1)]
+                m.d.comb += [work.eq(1), pk.i.valid.eq(1), pk.i.p.value.eq(hist[hist_k])]
                 with m.If(pk.i.ready):
                     m.d.sync += hist_k.eq(hist_k + 1)
                     with m.If(hist_k == cfg.ori_bins - 1):

@@ -267,12 +267,13 @@ class Normaliser(wiring.Component):
     out on ``o`` (``n`` = :func:`normaliser_values`, ``last`` on the ``n``-th of each), ``busy`` from the
     first value taken until the last byte taken.
 
-    ``banks``: descriptors the value memory holds (1: one in flight; 2: the next one comes in while this
+    It depends on the descriptor parameters only (no :class:`~golden.config.SiftConfig`: nothing in it
+    depends on the image). ``banks``: descriptors the value memory holds (1: one in flight; 2: the next one comes in while this
     one is processed). Attributes: ``values`` (n), ``cycles`` (:func:`normaliser_cycles`), ``period``
     (:func:`normaliser_period`), ``memory_bits``.
     """
 
-    def __init__(self, cfg, params, *, banks: int = 1):
+    def __init__(self, params, *, banks: int = 1):
         if banks not in (1, 2):
             raise ValueError(f"banks must be 1 or 2, got {banks!r}")
         n = normaliser_values(params)
@@ -289,7 +290,7 @@ class Normaliser(wiring.Component):
         cq = round(params.clamp * (1 << CLAMP_FRAC))
         if cq < 0:
             raise ValueError(f"clamp must be >= 0, got {params.clamp}")
-        self.cfg, self.params, self.banks = cfg, params, banks
+        self.params, self.banks = params, banks
         self.values = n
         self.root = bool(params.root)
         self.qb, self.cq = qb, cq

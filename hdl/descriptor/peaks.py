@@ -57,8 +57,8 @@ result of a feature is taken while the next one loads.
 Area at the default (``synth.estimate.estimate_block``, yosys ``synth_intel_alm``): 842 ALUTs, 1130
 registers (936 of them the shift register), one 18 x 18 multiplier (the angle constant), no RAM.
 
-The histogram is framed by the bin count (``B`` transfers); the input ``last`` bit follows the stream
-convention and is not checked.
+The histogram is framed by the bin count (``B`` transfers), so the input carries no ``last`` bit (one
+that nothing read was dropped: a mutation survivor).
 """
 
 from __future__ import annotations
@@ -98,8 +98,8 @@ def _bin_bits(cfg) -> int:
 
 
 def peaks_in_layout(hist_bits: int) -> data.StructLayout:
-    """Input payload: one raw histogram bin, ``last`` on the final bin of a feature."""
-    return data.StructLayout({"value": unsigned(hist_bits), "last": 1})
+    """Input payload: one raw histogram bin (a feature is ``cfg.ori_bins`` of them: no ``last``)."""
+    return data.StructLayout({"value": unsigned(hist_bits)})
 
 
 def peaks_out_layout(cfg) -> data.StructLayout:
