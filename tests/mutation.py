@@ -105,6 +105,9 @@ class Selection:
     digits: str = ""
     names: tuple = ()
 
+    def __post_init__(self):
+        object.__setattr__(self, "names", tuple(self.names))      # a summary's JSON list, too
+
     def _digits(self) -> str:
         """The last digits of the mutants the run takes: ``digits``, or ``every``'s sample (its
         complement with ``rest``)."""
@@ -193,8 +196,7 @@ def main(argv=None) -> int:
                 continue
             # the sample a recount describes is the one its run recorded
             prev = summary.get(b, {})
-            sel = Selection(**{f: prev.get(f, getattr(given, f)) for f in ("every", "rest", "digits", "names")})
-            sel = dataclasses.replace(sel, names=tuple(sel.names))
+            sel = Selection(**{f.name: prev.get(f.name, getattr(given, f.name)) for f in dataclasses.fields(given)})
             res = report_block(b, a.out / b, sel, prev.get("wall_s"))
         else:
             sel = given

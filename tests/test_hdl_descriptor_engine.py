@@ -374,14 +374,13 @@ def test_constructor_checks():
     with pytest.raises(ValueError, match=re.escape("desc_window_rows (32) must hold a region's 41 rows, the row "
                                                    "being written and the 4 guard rows: at least 46")):
         DescriptorEngine(SMALL.replace(desc_window_rows=32))
-    # one sub-region of 128 bins: golden's integer descriptor takes it, the engine does not
-    with pytest.raises(ValueError, match="needs >= 2 sub-regions, an even region and an even bin count"):
-        DescriptorEngine(SMALL, DescriptorParams(region=4, subregions=1, desc_bins=128, arithmetic="int"))
-    # an odd region (3 x 3 cells of one pixel) and an odd bin count, each alone: both fail for that reason
-    # first, though neither gives 128 bytes either
-    for odd in (dict(region=3, subregions=3, desc_bins=8), dict(region=8, subregions=2, desc_bins=1)):
+    # one sub-region of 128 bins (golden's integer descriptor takes it, the engine does not), an odd
+    # region (3 x 3 cells of one pixel) and an odd bin count, each alone: all fail for that reason first,
+    # though the last two give no 128 bytes either
+    for layout in (dict(region=4, subregions=1, desc_bins=128), dict(region=3, subregions=3, desc_bins=8),
+                   dict(region=8, subregions=2, desc_bins=1)):
         with pytest.raises(ValueError, match="needs >= 2 sub-regions, an even region and an even bin count"):
-            DescriptorEngine(SMALL, DescriptorParams(arithmetic="int", **odd))
+            DescriptorEngine(SMALL, DescriptorParams(arithmetic="int", **layout))
     # 4 x 4 sub-regions of 4 bins: 64 bytes, which golden takes and the engine's output record cannot
     with pytest.raises(ValueError, match=re.escape("the descriptor engine emits 128-byte descriptors "
                                                    "(subregions**2 * desc_bins == 128)")):

@@ -267,10 +267,10 @@ class Normaliser(wiring.Component):
     out on ``o`` (``n`` = :func:`normaliser_values`, ``last`` on the ``n``-th of each), ``busy`` from the
     first value taken until the last byte taken.
 
-    It depends on the descriptor parameters only (no :class:`~golden.config.SiftConfig`: nothing in it
-    depends on the image). ``banks``: descriptors the value memory holds (1: one in flight; 2: the next one comes in while this
-    one is processed). Attributes: ``values`` (n), ``cycles`` (:func:`normaliser_cycles`), ``period``
-    (:func:`normaliser_period`), ``memory_bits``.
+    It depends on the descriptor parameters only (nothing in it depends on the image: no
+    :class:`~golden.config.SiftConfig`). ``banks``: descriptors the value memory holds (1: one in
+    flight; 2: the next one comes in while this one is processed). Attributes: ``values`` (n),
+    ``cycles`` (:func:`normaliser_cycles`), ``period`` (:func:`normaliser_period`), ``memory_bits``.
     """
 
     def __init__(self, params, *, banks: int = 1):
