@@ -104,10 +104,10 @@ weights of a sample in the two 32-bit lanes of one int64 (each lane below the la
 one float64 matrix product per descriptor with the codes' orientation weights (a ROM indexed by the
 relative angle; every product and partial sum an integer below the lane bound < 2**32 < 2**53: exact).
 
-Vectorised over features: per octave and chunk of descriptors, numpy arrays of shape (n, 256) (the
-orientation pass (16, 16, n), the features innermost so that its row and column broadcasts run along
-contiguous values); the only Python loops run over octaves, chunks and the bits of the dividers /
-square roots.
+Vectorised over features: per octave and batch (equal batches of at most 128 descriptors, 256 features
+for the orientation pass), numpy arrays of shape (n, 256) (the orientation pass (16, 16, n), the
+features innermost so that its row and column broadcasts run along contiguous values); the only Python
+loops run over octaves, batches and the bits of the dividers / square roots.
 """
 
 from __future__ import annotations
@@ -140,7 +140,8 @@ ORI_FRAC = 8          #: descriptor orientation interpolation weight, Q.8 of a 4
 HIST_BITS = 20        #: mantissa of the block-floating descriptor histogram
 RECIP_BITS = 45       #: reciprocal floor(2**45 / L1)
 CLAMP_FRAC = 16       #: clamp threshold factor, Q.16
-_CHUNK = 128          #: descriptors per vectorised batch (keeps the (n, 256) arrays in cache)
+_ORI_CHUNK = 256      #: features per vectorised orientation batch (its (R, R, k) uint32 arrays: 256 kB)
+_DESC_CHUNK = 128     #: descriptors per vectorised batch (its (k, R*R) arrays and 5.8 kB accumulator each)
 
 
 # ---------------------------------------------------------------- arithmetic primitives
@@ -188,9 +189,9 @@ def isqrt_fast(x, bits: int = 62) -> np.ndarray:
     if bits > 52:
         return isqrt(x, bits)
     x = np.asarray(x, dtype=np.int64)
-    if np.any(x < 0):
+    if x.size and x.min() < 0:
         raise ValueError("isqrt of a negative number")
-    if np.any(x >> bits):
+    if x.size and x.max() >> bits:
         raise ValueError(f"isqrt input exceeds {bits} bits")
     r = np.floor(np.sqrt(x.astype(np.float64))).astype(np.int64)
     r -= r * r > x
@@ -224,10 +225,14 @@ def udiv(n, d, qbits: int) -> np.ndarray:
 
 def _udiv_check(n, d, qbits):
     n = np.asarray(n, dtype=np.int64)
-    d = np.broadcast_to(np.asarray(d, dtype=np.int64), n.shape)
-    if np.any(d <= 0) or np.any(n < 0) or np.any(d >= (1 << 61)):
+    d = np.asarray(d, dtype=np.int64)
+    if d.shape != n.shape:
+        d = np.broadcast_to(d, n.shape)
+    if n.size == 0:
+        return n, d
+    if d.min() <= 0 or n.min() < 0 or d.max() >= (1 << 61):
         raise ValueError("udiv needs n >= 0 and 0 < d < 2**61")
-    if qbits > 62 or np.any((n >> qbits) >= d):
+    if qbits > 62 or ((n >> qbits) >= d).any():
         raise ValueError(f"udiv quotient exceeds {qbits} bits")
     return n, d
 
@@ -258,6 +263,7 @@ def _round_shift(x, sh: int):
     return (x + (1 << (sh - 1))) >> sh if sh > 0 else x
 
 
+@functools.lru_cache(maxsize=None)
 def _fraction(x: float, max_den: int = 256) -> tuple[int, int]:
     f = Fraction(x).limit_denominator(max_den)
     return f.numerator, f.denominator
@@ -450,59 +456,65 @@ def _lerp(img: _Image, i00, fx, fy):
     """Bilinear magnitude (:func:`bilinear`, Q.2 BIL_FRAC) from the packed words at top-left index ``i00``
     (fx, fy: Q.BIL_FRAC fractions; broadcastable), in the image's word type."""
     dt = img.top.dtype
-    fx, fy = np.asarray(fx).astype(dt, copy=False), np.asarray(fy).astype(dt, copy=False)
+    fx, fy = fx.astype(dt, copy=False), fy.astype(dt, copy=False)
     # Two lanes: left column m00 K + (m10 - m00) fy, right column likewise (each < 2**lane, see _Image).
     v = np.take(img.top, i00) + np.take(img.dif, i00) * fy
     return (v & img.mask) * (_K - fx) + (v >> img.lane) * fx
 
 
-def _sample(img: _Image, px, py, p):
+def _sample(img: _Image, xy, p, axis: bool = False):
     """Magnitude (Q.2 BIL_FRAC, exact bilinear, in the image's word type) and orientation code (nearest
-    pixel, uint8) at the Q.POS_FRAC positions ``px, py`` (int32, any broadcastable shapes), which already
-    include the image padding and the Q.BIL_FRAC rounding half ``_HALF_BIL``."""
+    pixel, uint8) at the Q.POS_FRAC positions ``xy`` (int32, x and y stacked on the first axis), which
+    already include the image padding and the Q.BIL_FRAC rounding half ``_HALF_BIL``: the descriptor's
+    samples ``(2, k, R*R)`` (:func:`_positions`), or with ``axis`` the axis-aligned grid's column and row
+    terms ``(2, R, k)`` (:func:`_axis_positions`), whose samples are ``(R, R, k)``: row v, column u,
+    feature (pixel indices and fractions are then computed per row and column, not per sample)."""
+    def split(a):                                     # x and y parts, broadcastable to the samples
+        return (a[0][None], a[1][:, None]) if axis else (a[0], a[1])
+
     st = img.stride
-    near = ((py + _NEAR) >> POS_FRAC) * st + ((px + _NEAR) >> POS_FRAC)
+    nx, ny = split((xy + _NEAR) >> POS_FRAC)
+    near = ny * st + nx
     b = np.take(img.ori, near)
     if p.mag_interp == "nearest":
         return np.take(img.mag, near) << (2 * BIL_FRAC), b
-    sh = POS_FRAC - BIL_FRAC
-    xr, yr = px >> sh, py >> sh                       # Q.BIL_FRAC, rounded (half folded in)
-    i00 = (yr >> BIL_FRAC) * st + (xr >> BIL_FRAC)
-    fx, fy = xr & (_K - 1), yr & (_K - 1)             # 0 .. K - 1: the same bits read as unsigned
-    if img.top.itemsize == fx.itemsize:
-        fx, fy = fx.view(img.top.dtype), fy.view(img.top.dtype)
-    return _lerp(img, i00, fx, fy), b
+    r = xy >> (POS_FRAC - BIL_FRAC)                   # Q.BIL_FRAC, rounded (half folded in)
+    f = r & (_K - 1)                                  # 0 .. K - 1: the same bits read as unsigned
+    if img.top.itemsize == f.itemsize:
+        f = f.view(img.top.dtype)
+    ix, iy = split(r >> BIL_FRAC)
+    fx, fy = split(f)
+    return _lerp(img, iy * st + ix, fx, fy), b
 
 
 def _positions(cx, cy, A, B, t):
-    """Q.POS_FRAC sample positions (int32, (k, R*R), row-major): ``x = cx + A U - B V``, ``y = cy + B U +
-    A V`` for the grid's ``U, V`` (the descriptor's rotated grid; the orientation's axis-aligned one is
-    :func:`_axis_positions`). Evaluated as one float64
-    matrix product: exact, every product and sum is an integer far below 2**53 (int32 positions)."""
+    """Q.POS_FRAC sample positions (int32, (2, k, R*R): x then y, row-major): ``x = cx + A U - B V``, ``y =
+    cy + B U + A V`` for the grid's ``U, V`` (the descriptor's rotated grid; the orientation's
+    axis-aligned one is :func:`_axis_positions`). Evaluated as one float64 matrix product: exact, every
+    product and sum is an integer far below 2**53 (int32 positions)."""
     k = len(cx)
-    M = np.empty((2 * k, 3))
-    M[:k, 0], M[:k, 1], M[:k, 2] = cx, A, -B
-    M[k:, 0], M[k:, 1], M[k:, 2] = cy, B, A
-    xy = (M @ t.grid).astype(np.int32)
-    return xy[:k], xy[k:]
+    M = np.empty((2, k, 3))
+    M[0, :, 0], M[0, :, 1], M[0, :, 2] = cx, A, -B
+    M[1, :, 0], M[1, :, 1], M[1, :, 2] = cy, B, A
+    return (M @ t.grid).astype(np.int32)
 
 
 def _axis_positions(cx, cy, s, t):
     """The axis-aligned grid's positions (:func:`_positions` with ``A = s, B = 0``) as a column term
-    ``x`` (int32, (1, R, k)) and a row term ``y`` (int32, (R, 1, k)), which broadcast to the (R, R, k)
-    grid (row v, column u, feature: the feature axis innermost, so that every broadcast operation runs
-    along k contiguous values): the sampler computes pixel indices and fractions per row and column,
-    not per sample."""
-    x = (cx[None, :] + s[None, :] * t.g2[:, None]).astype(np.int32)
-    y = (cy[None, :] + s[None, :] * t.g2[:, None]).astype(np.int32)
-    return x[None, :, :], y[:, None, :]
+    ``x`` and a row term ``y`` stacked (int32, (2, R, k); the feature axis innermost, so that every
+    broadcast operation of :func:`_sample` runs along k contiguous values)."""
+    c = np.stack([cx, cy])[:, None, :]
+    return (c + s[None, None, :] * t.g2[None, :, None]).astype(np.int32)
 
 
-def _per_octave(feats, fn):
-    for o in np.unique(feats["octave"]):
-        idx = np.flatnonzero(feats["octave"] == o)
-        for k in range(0, len(idx), _CHUNK):
-            fn(int(o), idx[k:k + _CHUNK])
+def _per_octave(octave, fn, chunk):
+    """``fn(o, rows)`` per octave ``o`` of the features' ``octave`` array, over chunks of at most
+    ``chunk`` rows of equal size."""
+    for o in np.unique(octave):
+        idx = np.flatnonzero(octave == o)
+        parts = -(-len(idx) // chunk)
+        for part in np.array_split(idx, parts):
+            fn(int(o), part)
 
 
 # ---------------------------------------------------------------- orientation
@@ -516,13 +528,21 @@ def _circular(h):
 
 
 def _smooth(hist, passes):
-    """``passes`` circular [1, 1, 1] passes without the division (x 3**passes)."""
-    hs = hist
+    """``passes`` circular [1, 1, 1] passes without the division (x 3**passes): the histogram with
+    ``passes`` bins of circular margin each side, each pass a three-term sum one bin narrower each side."""
+    n, nb = hist.shape
+    if passes <= 0:
+        return hist
+    e = np.empty((n, nb + 2 * passes), dtype=hist.dtype)
+    e[:, passes:passes + nb] = hist
+    for j in range(passes):                   # the margins, wrapping round (passes may exceed nb)
+        e[:, j] = hist[:, (j - passes) % nb]
+        e[:, passes + nb + j] = hist[:, j % nb]
     for _ in range(passes):
-        e = _circular(hs)
         hs = e[:, :-2] + e[:, 1:-1]
         hs += e[:, 2:]
-    return hs
+        e = hs
+    return e
 
 
 def _peak_theta(hs, rows, k, t):
@@ -553,14 +573,14 @@ def _histograms(orimag, feats, cfg, p, t, images):
     def fill(o, idx):
         img = images(o)
         k = len(idx)
-        m, b = _sample(img, *_axis_positions(cx[idx], cy[idx], s[idx], t), p)     # (R, R, k)
+        m, b = _sample(img, _axis_positions(cx[idx], cy[idx], s[idx], t), p, axis=True)     # (R, R, k)
         w = (m * g + (1 << (sh - 1))) >> sh                          # the image's word type
         flat = b + np.arange(k, dtype=np.intp) * nb
         h = np.zeros(k * nb, dtype=w.dtype)       # uint32 for 10-bit magnitudes: 256 samples of 14 bits
         np.add.at(h, flat.ravel(), w.ravel())
         hist[idx] = h.reshape(k, nb)
 
-    _per_octave(feats, fill)
+    _per_octave(feats["octave"], fill, _ORI_CHUNK)
     return hist
 
 
@@ -634,7 +654,8 @@ def _relative_orientation(theta, t):
     Q.ORI_FRAC descriptor bins, 0 .. nb << ORI_FRAC (bin ``o0 = rel >> ORI_FRAC mod nb``, weight ``fo =
     rel mod 2**ORI_FRAC`` to ``o0 + 1``)."""
     osh = ANGLE_BITS - (t.nb.bit_length() - 1) - ORI_FRAC
-    rel = (t.code_angle[None, :].astype(np.int64) - theta[:, None]) & ((1 << ANGLE_BITS) - 1)
+    rel = t.code_angle[None, :] - theta.astype(np.int32)[:, None]      # int32: 16-bit angles
+    rel &= (1 << ANGLE_BITS) - 1
     return _round_shift(rel, osh)
 
 
@@ -655,10 +676,11 @@ _LO = 0 if sys.byteorder == "little" else 1
 
 
 def histograms(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFAULT_PARAMS, theta=None,
-               _images_=None):
+               _images_=None, _rows_=None):
     """``(theta, raw)``: 16-bit angles (int64) and the raw integer descriptor histograms (int64, (n, 128),
     units Q.W_FRAC x Q.ORI_FRAC x 1/8 x 1/8, row-major over sub-regions then orientation) of ``feats``;
-    ``theta`` (16-bit angles, one per feature) skips the orientation histogram.
+    ``theta`` (16-bit angles, one per feature) skips the orientation histogram. ``_rows_``: describe
+    ``feats[_rows_]`` (indexes the few fields used, not the whole records).
 
     Evaluated in an order the datapath does not use, with the same integers (all sums of non-negative
     integers, so any order gives them): per descriptor, first ``H[y, x, b]``, the spatially weighted
@@ -675,7 +697,9 @@ def histograms(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFAUL
     most the bin's final value, < ``t.lane_bound`` < 2**32 < 2**53."""
     p = params
     feats = np.asarray(feats)
-    n = len(feats)
+    if _rows_ is not None and theta is None:
+        feats, _rows_ = feats[_rows_], None
+    n = len(feats) if _rows_ is None else len(_rows_)
     t = tables(cfg, p)
     ns, nbins, nc = t.ns, t.nb, t.code_angle.size
     nd = ns * ns * nbins
@@ -686,6 +710,9 @@ def histograms(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFAUL
     if n == 0:
         return theta, np.zeros((0, nd), dtype=np.int64)
     cx, cy, d = _centres(feats, cfg)
+    octave = feats["octave"]
+    if _rows_ is not None:
+        cx, cy, d, octave = cx[_rows_], cy[_rows_], d[_rows_], octave[_rows_]
     off = (t.pad << POS_FRAC) + _HALF_BIL
     cx, cy = cx + off, cy + off
     s = _step(d, t)
@@ -709,18 +736,20 @@ def histograms(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFAUL
     # Accumulator layout per descriptor: (row block 0..ns, x sub-region, code); index per sample.
     nacc = (ns + 1) * ns * nc
     C = ((blk[:, None] * ns + blk[None, :]) * nc).ravel().astype(np.intp)   # the right side's word
-    C = C[None] + (np.arange(min(n, _CHUNK), dtype=np.intp) * nacc)[:, None]
+    C = C[None] + (np.arange(min(n, _DESC_CHUNK), dtype=np.intp) * nacc)[:, None]
     W = _orientation_weight_rom(nbins)
     raw = np.zeros((n, nd), dtype=np.int64)
+    buf = np.empty(min(n, _DESC_CHUNK) * nacc + 2 * nc, dtype=np.int64)
 
     def fill(o, idx):
         img = images(o)
         k = len(idx)
-        m, b = _sample(img, *_positions(cx[idx], cy[idx], A[idx], B[idx], t), p)
+        m, b = _sample(img, _positions(cx[idx], cy[idx], A[idx], B[idx], t), p)
         w = (m * g + (1 << (sh - 1))) >> sh                                   # Q.W_FRAC
         if w.dtype != np.uint32:                                              # uint32 x int64 is int64
             w = w.astype(np.int64)
-        margin = np.zeros(k * nacc + 2 * nc, dtype=np.int64)
+        margin = buf[:k * nacc + 2 * nc]
+        margin.fill(0)
         acc = margin[nc:nc + k * nacc]
         ix = (b + C[:k]).ravel()
         np.add.at(margin[nc:], ix, (w * Pr).ravel())                      # right side: word ix
@@ -730,14 +759,15 @@ def histograms(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFAUL
         H = (a[:, :ns, :, _LO] + a[:, 1:, :, 1 - _LO]).astype(np.float64)
         raw[idx] = np.matmul(H.reshape(k, ns * ns, nc), np.take(W, rel[idx], axis=0)).reshape(k, nd)
 
-    _per_octave(feats, fill)
+    _per_octave(octave, fill, _DESC_CHUNK)
     return theta, raw
 
 
-def describe(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFAULT_PARAMS, theta=None, _images_=None):
-    """``(theta, desc)``: 16-bit angles (int64) and the 128-byte descriptors (uint8) of ``feats``;
-    ``theta`` (16-bit angles, one per feature) skips the orientation histogram."""
-    theta, raw = histograms(orimag, feats, cfg, params, theta, _images_)
+def describe(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFAULT_PARAMS, theta=None, _images_=None,
+             _rows_=None):
+    """``(theta, desc)``: 16-bit angles (int64) and the 128-byte descriptors (uint8) of ``feats`` (of
+    ``feats[_rows_]`` if given); ``theta`` (16-bit angles, one per feature) skips the orientation histogram."""
+    theta, raw = histograms(orimag, feats, cfg, params, theta, _images_, _rows_)
     return theta, normalise(raw, params)
 
 
@@ -747,7 +777,7 @@ def descriptors(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFAU
     t = tables(cfg, params)
     images = _images(orimag, t)
     idx, theta = orientations(orimag, feats, cfg, params, images)
-    _, desc = describe(orimag, np.asarray(feats)[idx], cfg, params, theta=theta, _images_=images)
+    _, desc = describe(orimag, feats, cfg, params, theta=theta, _images_=images, _rows_=idx)
     return idx, angle_to_rad(theta), desc
 
 
@@ -760,7 +790,7 @@ def descriptor_records(orimag, feats, cfg: SiftConfig, params: DescriptorParams 
     t = tables(cfg, params)
     images = _images(orimag, t)
     idx, theta = orientations(orimag, feats, cfg, params, images)
-    _, desc = describe(orimag, feats[idx], cfg, params, theta=theta, _images_=images)
+    _, desc = describe(orimag, feats, cfg, params, theta=theta, _images_=images, _rows_=idx)
     out = np.zeros(len(idx), DESCRIPTOR_DTYPE)
     for k in feats.dtype.names:
         out[k] = feats[k][idx]
