@@ -188,7 +188,7 @@ def test_corner_cases_no_smoothing():
     check(hist, params=p, gap=0.2, stall=0.2, seed=2)
 
 
-@pytest.mark.parametrize("passes", [0, 1, 3])
+@pytest.mark.parametrize("passes", [0, 1, 3, 4])
 def test_other_smoothing_passes(passes):
     p = dataclasses.replace(PI, ori_smooth=passes)
     dut = PeakFinder(CFG, p)
@@ -218,6 +218,8 @@ def test_ori_peaks_zero():
     assert len(f["last"]) == len(hist) and np.all(f["last"] == 1)
     _, res, _ = run_rtl(hist, params=p)
     assert np.all(np.diff(res.transfer_cycles["o"]) == peak_cycles(CFG, p)) and peak_cycles(CFG, p) == 153
+    d = PeakFinder(CFG, p)
+    assert (d.num, d.den) == (0, 1)                                # the fraction 0/1: no extra peaks
 
 
 def test_other_peak_ratio():
@@ -242,6 +244,7 @@ def test_cycles_per_feature():
     assert np.array_equal(np.diff(ends), per[1:]), (np.diff(ends), per[1:])
     assert ends[0] == per[0] + 1
     assert peak_cycles(CFG, PI, 0) == 189 and peak_cycles(CFG, PI, 8) == 189 + 72
+    assert peak_cycles(CFG, PI) == 189          # no extras unless asked
 
 
 def test_holds_output_until_ready():
@@ -294,19 +297,69 @@ def test_constructor_checks():
     assert PeakFinder(CFG, PI).hist_bits == 22 == hist_bound(CFG, PI).bit_length()
     assert hist_bound(CFG, PI) == 256 * ((((1023 << 12) * 255) + (1 << 15)) >> 16)
     assert PeakFinder(CFG, PI, hist_bits=24).i.payload.value.shape().width == 24
-    with pytest.raises(ValueError, match="hist_bits must be an integer >= 22"):
-        PeakFinder(CFG, PI, hist_bits=21)
+    for bad in (21, 24.0, True):
+        with pytest.raises(ValueError, match="hist_bits must be an integer >= 22"):
+            PeakFinder(CFG, PI, hist_bits=bad)
     for bad in (-1, 1.5, True):
         with pytest.raises(ValueError, match="ori_smooth"):
             PeakFinder(CFG, dataclasses.replace(PI, ori_smooth=bad))
     # the bound the message names is that of the parameters given (an 8x8 region: 64 samples)
     p8 = dataclasses.replace(PI, region=8)
+    assert PeakFinder(CFG, p8).hist_bits == 20 == (64 * 16304).bit_length()
     with pytest.raises(ValueError, match=rf"largest histogram bin is {64 * 16304}\), got 10"):
         PeakFinder(CFG, p8, hist_bits=10)
     d = PeakFinder(CFG, PI)
     assert (d.num, d.den, d.bins_to_bam, d.value_bits) == (4, 5, 58254, 26)
     assert d.o.payload.theta.shape().width == 16 and d.o.payload.bin.shape().width == 6
-    assert d.o.payload.last.shape().width == 1
+    assert d.o.payload.last.shape().width == 1 and d.busy.shape().width == 1
+    # the bound's rounding half counts for magnitudes of at most 3 bits: 7 << 12 times 255 is 111.56 in Q.4
+    assert hist_bound(dataclasses.replace(CFG, mag_bits=3), PI) == 256 * 112
+
+
+def test_bin_field_widths():
+    """The output's bin field is exactly wide enough for the bin count (powers of two included)."""
+    for nb, width in {2: 1, 4: 2, 32: 5, 36: 6, 64: 6, 72: 7}.items():
+        assert PeakFinder(dataclasses.replace(CFG, ori_bins=nb), PI).o.payload.bin.shape().width == width, nb
+
+
+def test_busy_while_a_histogram_comes_in():
+    """busy is high in every cycle from the first bin taken until the last result is taken, the cycles
+    while the source pauses mid-histogram included, and low again after."""
+    from amaranth.sim import Simulator
+    dut = PeakFinder(CFG, PI)
+    h = corner_hists()["comb (many extras)"]
+    n_out = len(expected(h)[0])
+    busy = []
+
+    async def tb(ctx):
+        ctx.set(dut.o.ready, 1)
+        taken = 0
+        for j, v in enumerate(h):
+            if j == 10:                    # the source pauses for 20 cycles after ten bins
+                ctx.set(dut.i.valid, 0)
+                for _ in range(20):
+                    await ctx.tick()
+                    busy.append(ctx.get(dut.busy))
+            ctx.set(dut.i.payload, {"value": int(v)})
+            ctx.set(dut.i.valid, 1)
+            await ctx.tick().until(dut.i.ready)
+            busy.append(ctx.get(dut.busy))
+        ctx.set(dut.i.valid, 0)
+        for _ in range(1000):
+            done = ctx.get(dut.o.valid)
+            await ctx.tick()
+            taken += done
+            if taken == n_out:
+                break
+            busy.append(ctx.get(dut.busy))
+        busy.append(("after", ctx.get(dut.busy)))
+
+    sim = Simulator(dut)
+    sim.add_clock(1e-8)
+    sim.add_testbench(tb)
+    sim.run()
+    assert len(busy) > 36 + 20 + 189 and all(b == 1 for b in busy[:-1]), busy.index(0)
+    assert busy[-1] == ("after", 0)
 
 
 def test_wider_input():

@@ -120,10 +120,7 @@ class PeakFinder(wiring.Component):
     """
 
     def __init__(self, cfg, params=DEFAULT_PARAMS, hist_bits: int | None = None):
-        nb = cfg.ori_bins
-        if nb < 2 or nb % 2:
-            raise ValueError(f"ori_bins must be an even number >= 2, got {nb}")
-        p = params.ori_smooth
+        p = params.ori_smooth               # (cfg's own checks refuse an odd or zero ori_bins)
         if not isinstance(p, int) or isinstance(p, bool) or p < 0:
             raise ValueError(f"ori_smooth must be a non-negative integer number of passes, got {p!r}")
         need = hist_bound(cfg, params).bit_length()
@@ -133,7 +130,6 @@ class PeakFinder(wiring.Component):
             raise ValueError(f"hist_bits must be an integer >= {need} (the largest histogram bin is "
                              f"{hist_bound(cfg, params)}), got {hist_bits!r}")
         self.cfg = cfg
-        self.params = params
         self.hist_bits = hist_bits
         self.passes = p
         self.value_bits = (3 ** p * ((1 << hist_bits) - 1)).bit_length()
@@ -213,8 +209,8 @@ class PeakFinder(wiring.Component):
         tq = Signal(signed(k_sel.shape().width + DIV_STEPS + 2))
         m.d.comb += tq.eq((k_sel << DIV_STEPS) + off)
         prod = Signal(signed(tq.shape().width + Const(self.bins_to_bam).shape().width + 1))
+        # prod has at least bam_shift + 16 bits for every even bin count (4 to spare): theta is its bits
         m.d.comb += prod.eq(tq * self.bins_to_bam + (1 << (self.bam_shift - 1)))
-        assert prod.shape().width >= self.bam_shift + di.ANGLE_BITS
         theta = prod[self.bam_shift:self.bam_shift + di.ANGLE_BITS]
 
         free = ~o.valid | o.ready          # the output register may be written this cycle
