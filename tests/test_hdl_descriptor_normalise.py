@@ -18,7 +18,8 @@ from golden import DEFAULT as cfg
 from golden.descriptor_params import DescriptorParams
 from golden.pipeline import run as golden_run
 from hdl.descriptor.normalise import (BYTE_SAT, Divider, Isqrt, Normaliser, RoundSqrtByte, normaliser_cycles,
-                                      normaliser_period, normaliser_values)
+                                      normaliser_in_layout, normaliser_out_layout, normaliser_period,
+                                      normaliser_values)
 from sim.backends import simulate
 from sim.io import bundled
 
@@ -98,10 +99,11 @@ def edge_histograms(n=128):
     rows = []
     z = np.zeros(n, dtype=np.int64)
     rows.append(z.copy())                                   # L1 = 0: every byte 0
-    for pos, v in ((0, 1), (n - 1, 1), (5, MAXV), (n // 2, (1 << 20) - 1), (7, 1 << 20)):
+    for pos, v in ((0, 1), (n - 1, 1), (5, MAXV), (n // 2, (1 << 20) - 1), (7, 1 << 20), (9, 5), (11, 12)):
         h = z.copy()
         h[pos] = v
-        rows.append(h)                                      # one value: c = T, byte 255 (root) / capped
+        rows.append(h)                                      # one value: c = T, byte 255 (root) / capped;
+        #                                     5 and 12: T = 1 and 2, so L1 (or N) = 1, 2 and R = 2**45, 2**44
     for v in (1, 3, 1000, (1 << 20) - 1, 1 << 20, 1 << 31, MAXV):
         rows.append(np.full(n, v, dtype=np.int64))          # all equal: clamp inactive
     h = np.full(n, (1 << 20) - 1, dtype=np.int64)
@@ -182,49 +184,62 @@ def _run_seq_unit(dut, pairs, inp, out, steps):
     return got
 
 
-def test_isqrt_unit():
-    """Isqrt(48) = math.isqrt: 0, 1, 2, 3, squares and their neighbours, 2**47 - 1, 2**48 - 1, random
-    values of every width; 24 steps each."""
+@pytest.mark.parametrize("bits", [48, 32])
+def test_isqrt_unit(bits):
+    """Isqrt(48) (the normaliser's) and Isqrt(32) (a step count of a power of two) = math.isqrt: 0, 1, 2,
+    3, squares and their neighbours, 2**(bits - 1) - 1, 2**bits - 1, random values of every width;
+    bits / 2 steps each."""
     rng = np.random.default_rng(16)
-    xs = [0, 1, 2, 3, 4, 8, 15, 16, 17, (1 << 47) - 1, 1 << 47, (1 << 48) - 1, ((1 << 24) - 1) ** 2,
-          ((1 << 24) - 1) ** 2 - 1, 127 * ((1 << 20) - 1) ** 2, 128 * ((1 << 20) - 1) ** 2]
-    for r in rng.integers(1, 1 << 24, 20).tolist():
+    h = bits // 2
+    xs = [0, 1, 2, 3, 4, 8, 15, 16, 17, (1 << (bits - 1)) - 1, 1 << (bits - 1), (1 << bits) - 1,
+          ((1 << h) - 1) ** 2, ((1 << h) - 1) ** 2 - 1, 127 * ((1 << 20) - 1) ** 2, 128 * ((1 << 20) - 1) ** 2]
+    for r in rng.integers(1, 1 << h, 20).tolist():
         xs += [r * r, r * r - 1, r * r + 2 * r]              # floor boundaries: r, r - 1, r
-    xs += [int(rng.integers(0, 1 << int(b))) for b in rng.integers(1, 49, 60)]
-    dut = Isqrt(48)
-    got = _run_seq_unit(dut, xs, dut.x, dut.root, 24)
+    xs += [int(rng.integers(0, 1 << int(b))) for b in rng.integers(1, bits + 1, 60)]
+    xs = [x for x in xs if x < 1 << bits]
+    dut = Isqrt(bits)
+    assert (len(dut.start), len(dut.x), len(dut.root), len(dut.ready)) == (1, bits, h, 1)
+    got = _run_seq_unit(dut, xs, dut.x, dut.root, h)
     assert got == [math.isqrt(x) for x in xs]
-    assert np.array_equal(got, di.isqrt(np.array(xs, dtype=np.int64), 48))
+    assert np.array_equal(got, di.isqrt(np.array(xs, dtype=np.int64), bits))
 
 
-def test_divider_unit():
-    """Divider(2**45, 46 quotient bits, 27-bit divisor) = 2**45 // d = golden's udiv_restoring: d = 1
-    (the quotient's top bit), 2, 3, powers of two and their neighbours, 2**27 - 1, random; 46 steps;
-    d = 0 gives all ones, as documented."""
+@pytest.mark.parametrize("num, qbits, dbits", [(1 << 45, 46, 27), (40_000, 16, 9)])
+def test_divider_unit(num, qbits, dbits):
+    """Divider(2**45, 46 quotient bits, 27-bit divisor) (the normaliser's) and Divider(40,000, 16, 9) (a
+    step count of a power of two, a numerator that is not one) = num // d = golden's udiv_restoring for
+    every d whose quotient fits: d = 1, 2, 3, powers of two and their neighbours, 2**dbits - 1, random;
+    qbits steps; d = 0 gives all ones, as documented."""
     rng = np.random.default_rng(45)
-    ds = [1, 2, 3, 5, 7, (1 << 27) - 1, (1 << 26) + 1, 127 * ((1 << 20) - 1)]
-    for k in range(1, 27):
+    ds = [1, 2, 3, 5, 7, (1 << dbits) - 1, (1 << (dbits - 1)) + 1, 127 * ((1 << 20) - 1)]
+    for k in range(1, dbits):
         ds += [(1 << k) - 1, 1 << k, (1 << k) + 1]
-    ds += [int(rng.integers(1, 1 << int(b))) for b in rng.integers(1, 28, 40)]
-    dut = Divider(1 << 45, 46, 27)
-    got = _run_seq_unit(dut, ds + [0], dut.d, dut.q, 46)
-    assert got[:-1] == [(1 << 45) // d for d in ds]
-    assert np.array_equal(got[:-1], di.udiv_restoring(np.full(len(ds), 1 << 45), np.array(ds), 46))
-    assert got[-1] == (1 << 46) - 1
+    ds += [int(rng.integers(1, 1 << int(b))) for b in rng.integers(1, dbits + 1, 40)]
+    ds = [d for d in ds if d < 1 << dbits and num // d < 1 << qbits]
+    dut = Divider(num, qbits, dbits)
+    got = _run_seq_unit(dut, ds + [0], dut.d, dut.q, qbits)
+    assert got[:-1] == [num // d for d in ds]
+    assert np.array_equal(got[:-1], di.udiv_restoring(np.full(len(ds), num), np.array(ds), qbits))
+    assert got[-1] == (1 << qbits) - 1
 
 
-def test_round_sqrt_byte_unit():
-    """RoundSqrtByte(19): 9-stage pipeline = golden round_sqrt_byte at every threshold k (k - 1) and its
-    neighbours (k = 1..256), BYTE_SAT - 1 / BYTE_SAT, 2**19 - 1 and random q, with ``en`` randomly low
-    (every stage holds)."""
+@pytest.mark.parametrize("q_bits, latency", [(19, 9), (15, 9), (8, 5)])
+def test_round_sqrt_byte_unit(q_bits, latency):
+    """RoundSqrtByte(q_bits): its pipeline = golden round_sqrt_byte at every threshold k (k - 1) and its
+    neighbours (k = 1..256) below 2**q_bits, BYTE_SAT - 1 / BYTE_SAT, 2**(q_bits - 1), 2**q_bits - 1 and
+    random q, with ``en`` randomly low (every stage holds). 19 bits is the default's (quant 512: it
+    saturates at BYTE_SAT), 15 quant 128's and 8 a unit too narrow to reach byte 255's threshold, whose
+    square root has only 10 bits of 4 q (5 stages)."""
     rng = np.random.default_rng(9)
-    qs = [0, 1, 2, BYTE_SAT - 1, BYTE_SAT, BYTE_SAT + 1, (1 << 18), (1 << 19) - 1]
+    top = 1 << q_bits
+    qs = [0, 1, 2, BYTE_SAT - 1, BYTE_SAT, BYTE_SAT + 1, top >> 1, top - 1]
     for k in range(1, 257):
         t = k * (k - 1)
         qs += [t, t + 1] + ([t - 1] if t else [])
-    qs += rng.integers(0, 1 << 19, 200).tolist()
-    dut = RoundSqrtByte(19)
-    assert dut.latency == 9
+    qs = [q for q in qs if q < top] + rng.integers(0, top, 200).tolist()
+    dut = RoundSqrtByte(q_bits)
+    assert dut.latency == latency
+    assert (len(dut.en), len(dut.q), len(dut.byte)) == (1, q_bits, 8)
     en_pattern = (rng.random(4 * len(qs)) < 0.7).tolist()
     got = []
 
@@ -303,6 +318,17 @@ def test_cycles_per_descriptor():
             assert np.diff(tc[127::128]).tolist() == [normaliser_period(p, banks)] * 2, (p.root, banks)
             # One byte per cycle within a descriptor.
             assert np.all(np.diff(tc[:128]) == 1)
+    assert normaliser_period(ROOT) == 591                    # one bank unless asked
+
+
+def test_byte_latency_follows_quant():
+    """quant 64: the byte unit's square root has 8 stages, not 9 (q has 13 bits), and the cycle model
+    (603) is what the RTL takes; the bytes equal golden's."""
+    p = dataclasses.replace(ROOT, quant=64.0)
+    assert normaliser_cycles(p) == 603
+    H = random_histograms(np.random.default_rng(64), 2)
+    res = check_norm(H, p)
+    assert res.transfer_cycles["o"][127] == 603
 
 
 @pytest.mark.parametrize("stall", [0.0, 0.5])
@@ -346,16 +372,33 @@ def test_constructor_checks():
         Normaliser(dataclasses.replace(ROOT, clamp=-0.1))
     with pytest.raises(ValueError, match="at most 256 values"):
         Normaliser(dataclasses.replace(ROOT, subregions=8, region=16))
-    with pytest.raises(ValueError, match="bits of the 45-bit reciprocal"):
+    with pytest.raises(ValueError, match="needs 46 bits of the 45-bit reciprocal"):
         Normaliser(dataclasses.replace(ROOT, quant=float(1 << 23)))
+    for bad in (2.5, 0.0, -4.0):
+        with pytest.raises(ValueError, match="power-of-two quant"):
+            Normaliser(dataclasses.replace(ROOT, quant=bad))
+    # the boundaries accepted: quant 1 (2**0) and 2**22 (44 of the reciprocal's 45 bits)
+    assert Normaliser(dataclasses.replace(ROOT, quant=1.0)).qb == 0
+    assert Normaliser(dataclasses.replace(ROOT, quant=float(1 << 22))).qb == 22
+    for bad in ((1, 0, 5), (1, 5, 0)):
+        with pytest.raises(ValueError, match="Divider needs qbits, dbits >= 1"):
+            Divider(*bad)
+    assert Divider(0, 4, 4).num == 0 and Isqrt(2).steps == 1
+    dv = Divider(1, 4, 4)
+    assert (len(dv.start), len(dv.d), len(dv.q), len(dv.ready)) == (1, 4, 4, 1)
     with pytest.raises(ValueError, match="even input width"):
         Isqrt(47)
     with pytest.raises(ValueError, match="numerator"):
         Divider(1 << 46, 46, 27)
     with pytest.raises(ValueError, match="q_bits"):
         RoundSqrtByte(0)
+    assert RoundSqrtByte(1).latency == 2                    # the narrowest unit: 4 q has 3 bits, rounded to 4
     d = Normaliser(ROOT)
     assert (d.values, d.memory_bits, d.acc_bits, d.t_bits, d.d_bits) == (128, 4096, 47, 22, 27)
+    assert d.cycles == 604 and len(d.busy) == 1
+    assert {k: f.width for k, f in normaliser_in_layout()} == {"value": 32, "last": 1}
+    assert {k: f.width for k, f in normaliser_out_layout()} == {"byte": 8, "last": 1}
+    assert Normaliser(dataclasses.replace(ROOT, subregions=1, desc_bins=1, region=1)).values == 1
     # the module docstring's periods, as attributes
     assert d.period == 591 and Normaliser(ROOT, banks=2).period == 476
     # the boundaries of what is accepted: a clamp of 0, a 1-bit divisor, any even square-root width

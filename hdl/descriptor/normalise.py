@@ -232,7 +232,6 @@ class RoundSqrtByte(wiring.Component):
     def __init__(self, q_bits: int):
         if q_bits < 1:
             raise ValueError(f"RoundSqrtByte needs q_bits >= 1, got {q_bits}")
-        self.q_bits = q_bits
         self.saturates, self.x_bits, self.latency = _round_sqrt_byte_shape(q_bits)
         super().__init__({"en": In(1), "q": In(q_bits), "byte": Out(8)})
 
@@ -294,7 +293,7 @@ class Normaliser(wiring.Component):
         self.values = n
         self.root = bool(params.root)
         self.qb, self.cq = qb, cq
-        self.acc_bits = max(s_max.bit_length(), (n * ((1 << HIST_BITS) - 1)).bit_length())
+        self.acc_bits = s_max.bit_length()  # the L1 sum's bound, n (2**20 - 1), is below it
         self.t_bits = max(HIST_BITS, ((((1 << (SQRT_BITS // 2)) - 1) * cq + (1 << (CLAMP_FRAC - 1))) >> CLAMP_FRAC)
                           .bit_length())
         self.d_bits = (n * ((1 << HIST_BITS) - 1)).bit_length() if self.root else SQRT_BITS // 2
