@@ -518,26 +518,25 @@ def _per_octave(octave, fn, chunk):
 
 
 # ---------------------------------------------------------------- orientation
-def _circular(h):
-    """``h`` (n, nb) with one bin of circular margin each side, (n, nb + 2): ``[:, :-2]`` is every bin's
-    left neighbour, ``[:, 2:]`` its right one (``np.roll`` by 1 and -1 without its copies)."""
-    e = np.empty((h.shape[0], h.shape[1] + 2), dtype=h.dtype)
-    e[:, 1:-1] = h
-    e[:, 0], e[:, -1] = h[:, -1], h[:, 0]
+def _circular(h, margin: int = 1):
+    """``h`` (n, nb) with ``margin`` bins of circular margin each side, (n, nb + 2 margin); with one bin,
+    ``[:, :-2]`` is every bin's left neighbour and ``[:, 2:]`` its right one (``np.roll`` by 1 and -1
+    without its copies). The margin may exceed nb (it wraps round as often as needed)."""
+    n, nb = h.shape
+    e = np.empty((n, nb + 2 * margin), dtype=h.dtype)
+    e[:, margin:margin + nb] = h
+    for j in range(margin):
+        e[:, j] = h[:, (j - margin) % nb]
+        e[:, margin + nb + j] = h[:, j % nb]
     return e
 
 
 def _smooth(hist, passes):
     """``passes`` circular [1, 1, 1] passes without the division (x 3**passes): the histogram with
     ``passes`` bins of circular margin each side, each pass a three-term sum one bin narrower each side."""
-    n, nb = hist.shape
     if passes <= 0:
         return hist
-    e = np.empty((n, nb + 2 * passes), dtype=hist.dtype)
-    e[:, passes:passes + nb] = hist
-    for j in range(passes):                   # the margins, wrapping round (passes may exceed nb)
-        e[:, j] = hist[:, (j - passes) % nb]
-        e[:, passes + nb + j] = hist[:, j % nb]
+    e = _circular(hist, passes)
     for _ in range(passes):
         hs = e[:, :-2] + e[:, 1:-1]
         hs += e[:, 2:]
@@ -736,10 +735,11 @@ def histograms(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFAUL
     # Accumulator layout per descriptor: (row block 0..ns, x sub-region, code); index per sample.
     nacc = (ns + 1) * ns * nc
     C = ((blk[:, None] * ns + blk[None, :]) * nc).ravel().astype(np.intp)   # the right side's word
-    C = C[None] + (np.arange(min(n, _DESC_CHUNK), dtype=np.intp) * nacc)[:, None]
+    kmax = min(n, _DESC_CHUNK)                                            # the largest batch
+    C = C[None] + (np.arange(kmax, dtype=np.intp) * nacc)[:, None]
     W = _orientation_weight_rom(nbins)
     raw = np.zeros((n, nd), dtype=np.int64)
-    buf = np.empty(min(n, _DESC_CHUNK) * nacc + 2 * nc, dtype=np.int64)
+    buf = np.empty(kmax * nacc + 2 * nc, dtype=np.int64)
 
     def fill(o, idx):
         img = images(o)

@@ -293,10 +293,11 @@ class Normaliser(wiring.Component):
         self.values = n
         self.root = bool(params.root)
         self.qb, self.cq = qb, cq
-        self.acc_bits = s_max.bit_length()  # the L1 sum's bound, n (2**20 - 1), is below it
+        l1_max = n * ((1 << HIST_BITS) - 1)
+        self.acc_bits = s_max.bit_length()  # the L1 sum's bound l1_max is below it
         self.t_bits = max(HIST_BITS, ((((1 << (SQRT_BITS // 2)) - 1) * cq + (1 << (CLAMP_FRAC - 1))) >> CLAMP_FRAC)
                           .bit_length())
-        self.d_bits = (n * ((1 << HIST_BITS) - 1)).bit_length() if self.root else SQRT_BITS // 2
+        self.d_bits = l1_max.bit_length() if self.root else SQRT_BITS // 2
         self.p_bits = RECIP_BITS + 1        # c R <= 2**45 (c <= L1, or c <= N)
         self.cycles = normaliser_cycles(params)
         self.period = normaliser_period(params, banks)
