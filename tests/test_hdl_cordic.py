@@ -5,7 +5,7 @@ from __future__ import annotations
 
 
 import numpy as np
-from amaranth.hdl import Module, Signal, signed, unsigned
+from amaranth.hdl import Fragment, Module, Signal, signed, unsigned
 from amaranth.sim import Simulator
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -16,6 +16,12 @@ from hdl.orimag.cordic import Cordic
 from sim.backends.pysim import run_streams
 
 from .conftest import needs_verilator, take_held_output
+
+
+def _built(dut):
+    """``dut``, elaborated (a module made only to check its type or attributes, marked used)."""
+    Fragment.get(dut, None)
+    return dut
 
 
 def run_cordic(pairs, cfg=DEFAULT, runner=run_streams, **kw):
@@ -267,12 +273,12 @@ def test_constructor_checks():
     import pytest
     with pytest.raises(ValueError, match=r"^ori_frac_bits must be >= 1 \(the bin rounding adds half a bin\)$"):
         Cordic(DEFAULT.replace(ori_frac_bits=0))
-    Cordic(DEFAULT.replace(ori_frac_bits=1))
+    _built(Cordic(DEFAULT.replace(ori_frac_bits=1)))
     # 5 iterations of u9 vectors reach 595.8 grey levels: 10 bits (sign included) cannot hold it, 11 can
     with pytest.raises(ValueError, match=r"^CORDIC internal format 10\.8 cannot hold the worst-case vector "
                                          r"length 595\.8$"):
         Cordic(DEFAULT.replace(cordic_int_bits=10))
-    assert Cordic(DEFAULT.replace(cordic_int_bits=11)).xy_shape == signed(19)
+    assert _built(Cordic(DEFAULT.replace(cordic_int_bits=11))).xy_shape == signed(19)
     # one iteration of (-256, -256): x = 2 * 256 << 8 = 2^17 exactly, one more than 10.8 holds
     with pytest.raises(ValueError, match=r"^CORDIC internal format 10\.8 cannot hold the worst-case vector "
                                          r"length 512\.0$"):
@@ -312,7 +318,7 @@ def test_bank_with_tags_gaps_and_stalls():
         assert [p["tag"] for p in got["o"]] == [k % 128 for k in range(len(items))]
         assert np.array_equal([p["mag"] for p in got["o"]], gm)
         assert np.array_equal([p["ori"] for p in got["o"]], gb)
-    assert isinstance(CordicBank(DEFAULT), Cordic) and isinstance(CordicBank(DEFAULT, 1), Cordic)
-    assert len(_Bank(DEFAULT, 1).units) == 1
+    assert isinstance(_built(CordicBank(DEFAULT)), Cordic) and isinstance(_built(CordicBank(DEFAULT, 1)), Cordic)
+    assert len(_built(_Bank(DEFAULT, 1)).units) == 1
     with pytest.raises(ValueError, match="^a CORDIC bank needs at least one module, got 0$"):
         _Bank(DEFAULT, 0)
