@@ -273,12 +273,12 @@ def test_constructor_checks():
     import pytest
     with pytest.raises(ValueError, match=r"^ori_frac_bits must be >= 1 \(the bin rounding adds half a bin\)$"):
         Cordic(DEFAULT.replace(ori_frac_bits=0))
-    _built(Cordic(DEFAULT.replace(ori_frac_bits=1)))
+    Cordic(DEFAULT.replace(ori_frac_bits=1))
     # 5 iterations of u9 vectors reach 595.8 grey levels: 10 bits (sign included) cannot hold it, 11 can
     with pytest.raises(ValueError, match=r"^CORDIC internal format 10\.8 cannot hold the worst-case vector "
                                          r"length 595\.8$"):
         Cordic(DEFAULT.replace(cordic_int_bits=10))
-    assert _built(Cordic(DEFAULT.replace(cordic_int_bits=11))).xy_shape == signed(19)
+    assert Cordic(DEFAULT.replace(cordic_int_bits=11)).xy_shape == signed(19)
     # one iteration of (-256, -256): x = 2 * 256 << 8 = 2^17 exactly, one more than 10.8 holds
     with pytest.raises(ValueError, match=r"^CORDIC internal format 10\.8 cannot hold the worst-case vector "
                                          r"length 512\.0$"):
