@@ -18,13 +18,25 @@ from functools import cached_property
 
 import numpy as np
 
-__all__ = ["ConfigError", "SiftConfig", "integer_gaussian_kernel", "DEFAULT", "PRESETS", "preset",
+__all__ = ["ConfigError", "SiftConfig", "MAX_FRAME_SIDE", "MAX_FRAME_PIXELS", "integer_gaussian_kernel", "DEFAULT",
+           "PRESETS", "preset",
            "SENSOR_TIMING", "sensor_timing", "orimag_backlog", "orimag_shortfall"]
 
 
 class ConfigError(ValueError):
     """An impossible or inconsistent configuration value (the message says which and why)."""
 
+
+#: The largest frame a configuration may have: each side at most :data:`MAX_FRAME_SIDE` and at most
+#: :data:`MAX_FRAME_PIXELS` pixels in all (3840x2160 and 4096x2048 fit). The golden model's peak memory
+#: grows with the pixels and, through the descriptor stage, with the features: measured (peak RSS,
+#: ``siftrtl golden``) at about 150-500 bytes per pixel on a photograph and 670-790 on
+#: :func:`sim.io.dense_texture` (the worst case, 320x240 to 2048x2048), so the bound asks for at most
+#: about 6.6 GB. Checked before anything is allocated; ``width=100000`` asked for 81 GiB.
+MAX_FRAME_SIDE = 8192
+MAX_FRAME_PIXELS = 1 << 23
+#: Peak bytes per pixel of the golden model on the worst-case frame (see :data:`MAX_FRAME_PIXELS`).
+GOLDEN_BYTES_PER_PIXEL = 800
 
 #: How far (relative sigma error + L1 shape error) the best 7-tap integer kernel may be from the
 #: sampled Gaussian before we say the tap count "cannot hold" that sigma.
@@ -217,6 +229,13 @@ class SiftConfig:
             v = getattr(self, name)
             need(isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= 1,
                  f"{name} must be a positive integer, got {v!r}")
+        for name in ("width", "height"):
+            need(getattr(self, name) <= MAX_FRAME_SIDE,
+                 f"{name} must be at most {MAX_FRAME_SIDE} (golden.config.MAX_FRAME_SIDE), got {getattr(self, name)}")
+        need(self.width * self.height <= MAX_FRAME_PIXELS,
+             f"{self.width}x{self.height} is {self.width * self.height:,} pixels, over the limit of "
+             f"{MAX_FRAME_PIXELS:,} (golden.config.MAX_FRAME_PIXELS: the golden model needs up to about "
+             f"{GOLDEN_BYTES_PER_PIXEL} bytes per pixel)")
         need(self.ori_bins % 2 == 0, f"ori_bins must be even (half a turn is a whole number of bins), "
                                      f"got {self.ori_bins}")
         need(self.kernel_taps == 7, f"kernel_taps must be 7 (the paper's 7x7 filter), got {self.kernel_taps}")

@@ -10,17 +10,27 @@ leaves half a file.
 from __future__ import annotations
 
 import json
+import math
 import pathlib
 
 import numpy as np
 
 from synth.files import OutputError, atomic_output, check_writable  # noqa: F401  (one implementation)
 
-__all__ = ["UserError", "OutputError", "MIN_INPUT_SIDE", "DATA", "SAMPLE", "PHOTOS", "bundled", "dense_texture", "resize_frame",
+__all__ = ["UserError", "OutputError", "MIN_INPUT_SIDE", "MAX_IMAGE_PIXELS", "MAX_IMAGE_FILE_BYTES", "image_size",
+           "RATIO_RANGE", "check_ratio",
+           "DATA", "SAMPLE", "PHOTOS", "bundled", "dense_texture", "resize_frame",
            "load_image", "load_frames", "write_json", "atomic_output", "check_writable", "to_grey_frame"]
 
 #: Images smaller than this (either side) are rejected rather than blown up to the frame size.
 MIN_INPUT_SIDE = 16
+#: Input images (and video frames) larger than this are refused before they are decoded: a file of a
+#: few bytes can claim any size in its header, and decoding allocates what the header claims (a
+#: 50-megapixel RGBA 16-bit image is 400 MB; 32000x32000 took 6 GB). The frame is resized to the
+#: configuration's size anyway.
+MAX_IMAGE_PIXELS = 50_000_000
+#: Files whose header :func:`image_size` cannot read are decoded only below this size.
+MAX_IMAGE_FILE_BYTES = 256 << 20
 DATA = pathlib.Path(__file__).resolve().parent / "data"
 SAMPLE = DATA / "coffee.png"
 #: The bundled photographs of the evaluation, the FIFO measurements and the system tests.
@@ -30,6 +40,19 @@ VIDEO_EXT = {".avi", ".mp4", ".mkv", ".mov", ".webm", ".mpg", ".mpeg", ".m4v", "
 
 class UserError(Exception):
     """Bad input from the user: printed as one line, exit code 2."""
+
+
+#: Lowe's ratio test keeps a match when the nearest distance is below ``ratio`` times the second's:
+#: at 1 (or more) it keeps nearly every descriptor, at 0 none.
+RATIO_RANGE = "in (0, 1)"
+
+
+def check_ratio(r) -> float:
+    """``r`` if it is a usable ratio-test threshold (a finite number, 0 < r < 1), else ValueError: the
+    one check of every ratio a user gives (the subcommands' ``--ratio``, a SPACE's ``ratios``)."""
+    if not (isinstance(r, (int, float)) and not isinstance(r, bool) and math.isfinite(r) and 0.0 < r < 1.0):
+        raise ValueError(f"must be a number {RATIO_RANGE}, got {r!r}")
+    return float(r)
 
 
 def resize_frame(img: np.ndarray, width: int, height: int) -> np.ndarray:
@@ -89,8 +112,135 @@ def to_grey_frame(img: np.ndarray, width: int, height: int, what: str = "image")
     return resize_frame(img, width, height), (w, h) != (width, height)
 
 
+def _jpeg_size(f):
+    f.seek(2)
+    for _ in range(10000):                      # segments before the frame header; a bound, not a limit
+        b = f.read(1)
+        while b == b"\xff":                     # fill bytes before a marker
+            b = f.read(1)
+        if not b:
+            return None
+        m = b[0]
+        if m == 0x01 or 0xD0 <= m <= 0xD7:      # markers without a length
+            continue
+        seg = f.read(2)
+        if len(seg) < 2:
+            return None
+        n = int.from_bytes(seg, "big")
+        if 0xC0 <= m <= 0xCF and m not in (0xC4, 0xC8, 0xCC):     # SOFn: precision, height, width
+            hdr = f.read(5)
+            return (int.from_bytes(hdr[3:5], "big"), int.from_bytes(hdr[1:3], "big")) if len(hdr) == 5 else None
+        if m in (0xD9, 0xDA) or n < 2:          # end of image / start of scan before any frame header
+            return None
+        f.seek(n - 2, 1)
+    return None
+
+
+def _tiff_size(f, head):
+    order = "little" if head[:2] == b"II" else "big"
+    f.seek(int.from_bytes(head[4:8], order))
+    count = f.read(2)
+    if len(count) < 2:
+        return None
+    size = {}
+    for _ in range(min(int.from_bytes(count, order), 4096)):
+        e = f.read(12)
+        if len(e) < 12:
+            break
+        tag, typ = int.from_bytes(e[0:2], order), int.from_bytes(e[2:4], order)
+        if tag in (256, 257) and typ in (3, 4):         # ImageWidth, ImageLength: SHORT or LONG
+            size[tag] = int.from_bytes(e[8:10] if typ == 3 else e[8:12], order)
+    return (size[256], size[257]) if 256 in size and 257 in size else None
+
+
+def _pnm_size(head):
+    """PBM/PGM/PPM (P1-P6) and PFM (PF, Pf): magic, then width and height, with ``#`` comments."""
+    tokens, i = [], 2
+    while len(tokens) < 2 and i < len(head):
+        c = head[i:i + 1]
+        if c == b"#":
+            j = head.find(b"\n", i)
+            i = len(head) if j < 0 else j + 1
+        elif c.isspace():
+            i += 1
+        else:
+            j = i
+            while j < len(head) and not head[j:j + 1].isspace() and head[j:j + 1] != b"#":
+                j += 1
+            tokens.append(head[i:j])
+            i = j
+    try:
+        return int(tokens[0]), int(tokens[1])
+    except (IndexError, ValueError):
+        return None
+
+
+def image_size(path):
+    """``(width, height)`` an image file's header claims, read without decoding it: PNG, JPEG, BMP, TIFF,
+    PBM/PGM/PPM/PFM, PAM and WebP; None for another format or a header too damaged to read."""
+    with open(path, "rb") as f:
+        head = f.read(4096)
+        if head[:8] == b"\x89PNG\r\n\x1a\n" and head[12:16] == b"IHDR" and len(head) >= 24:
+            return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+        if head[:2] == b"\xff\xd8":
+            return _jpeg_size(f)
+        if head[:2] == b"BM" and len(head) >= 26:
+            if int.from_bytes(head[14:18], "little") == 12:         # OS/2 BITMAPCOREHEADER: 16-bit sides
+                return int.from_bytes(head[18:20], "little"), int.from_bytes(head[20:22], "little")
+            return (abs(int.from_bytes(head[18:22], "little", signed=True)),
+                    abs(int.from_bytes(head[22:26], "little", signed=True)))
+        if head[:4] in (b"II*\x00", b"MM\x00*"):
+            return _tiff_size(f, head)
+        if head[:1] == b"P" and head[1:2] in b"123456Ff" and len(head) > 2 and head[2:3].isspace():
+            return _pnm_size(head)
+        if head[:3] == b"P7\n":                                      # PAM: WIDTH and HEIGHT lines
+            kv = dict(ln.split(None, 1) for ln in head.split(b"ENDHDR")[0].splitlines()[1:] if len(ln.split()) == 2)
+            try:
+                return int(kv[b"WIDTH"]), int(kv[b"HEIGHT"])
+            except (KeyError, ValueError):
+                return None
+        if head[:4] == b"RIFF" and head[8:12] == b"WEBP" and len(head) >= 30:
+            chunk = head[12:16]
+            if chunk == b"VP8 ":
+                return int.from_bytes(head[26:28], "little") & 0x3FFF, int.from_bytes(head[28:30], "little") & 0x3FFF
+            if chunk == b"VP8L":
+                bits = int.from_bytes(head[21:25], "little")
+                return (bits & 0x3FFF) + 1, ((bits >> 14) & 0x3FFF) + 1
+            if chunk == b"VP8X":
+                return int.from_bytes(head[24:27], "little") + 1, int.from_bytes(head[27:30], "little") + 1
+    return None
+
+
+def _check_image_file(p: pathlib.Path, what: str) -> None:
+    """Refuse, before decoding, an image whose header claims more than :data:`MAX_IMAGE_PIXELS` (or, in a
+    format whose header is not read here, a file over :data:`MAX_IMAGE_FILE_BYTES`)."""
+    try:
+        size = image_size(p)
+        nbytes = p.stat().st_size
+    except OSError as e:
+        raise UserError(f"{what}: cannot read ({e.strerror or e})") from None
+    if size is None:
+        if nbytes > MAX_IMAGE_FILE_BYTES:
+            raise UserError(f"{what}: {nbytes:,} bytes in a format whose size is not checked before decoding; "
+                            f"the limit is {MAX_IMAGE_FILE_BYTES >> 20} MiB")
+        return
+    _check_pixels(*size, what)
+
+
+def _check_pixels(w: int, h: int, what: str) -> None:
+    if w * h > MAX_IMAGE_PIXELS:
+        raise UserError(f"{what}: {w}x{h} is {w * h / 1e6:,.1f} megapixels, over the limit of "
+                        f"{MAX_IMAGE_PIXELS / 1e6:g} megapixels (sim.io.MAX_IMAGE_PIXELS)")
+
+
+def _cv2_error(what: str, e) -> UserError:
+    detail = (getattr(e, "err", None) or str(e)).strip().splitlines()
+    return UserError(f"{what}: OpenCV cannot decode it" + (f" ({detail[-1]})" if detail else ""))
+
+
 def load_image(path, width: int, height: int):
-    """Read an image file as a grey ``(height, width)`` uint8 frame; returns ``(frame, resized)``."""
+    """Read an image file as a grey ``(height, width)`` uint8 frame; returns ``(frame, resized)``.
+    Its size is checked from its header before it is decoded (:data:`MAX_IMAGE_PIXELS`)."""
     import cv2
 
     p = pathlib.Path(path)
@@ -98,7 +248,11 @@ def load_image(path, width: int, height: int):
         raise UserError(f"{path}: no such file")
     if p.is_dir():
         raise UserError(f"{path}: is a directory, not an image")
-    img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+    _check_image_file(p, str(path))
+    try:
+        img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+    except cv2.error as e:
+        raise _cv2_error(str(path), e) from None
     if img is None:
         raise UserError(f"{path}: not an image OpenCV can read")
     return to_grey_frame(img, width, height, str(path))
@@ -121,18 +275,29 @@ def load_frames(paths, width: int, height: int, max_frames: int | None = None):
         if not p.exists():
             raise UserError(f"{path}: no such file")
         if p.suffix.lower() in VIDEO_EXT:
-            cap = cv2.VideoCapture(str(p))
-            if not cap.isOpened():
-                raise UserError(f"{path}: not a video OpenCV can read")
-            n = 0
-            while max_frames is None or len(frames) < max_frames:
-                ok, img = cap.read()
-                if not ok:
-                    break
-                f, resized = to_grey_frame(img, width, height, f"{path} frame {n}")
-                frames.append(f)
-                n += 1
-            cap.release()
+            try:
+                cap = cv2.VideoCapture(str(p))
+            except cv2.error as e:
+                raise _cv2_error(str(path), e) from None
+            try:
+                if not cap.isOpened():
+                    raise UserError(f"{path}: not a video OpenCV can read")
+                # the container's frame size, before a frame is decoded (0 when it does not say)
+                _check_pixels(int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)),
+                              str(path))
+                n = 0
+                while max_frames is None or len(frames) < max_frames:
+                    try:
+                        ok, img = cap.read()
+                    except cv2.error as e:
+                        raise _cv2_error(f"{path} frame {n}", e) from None
+                    if not ok:
+                        break
+                    f, resized = to_grey_frame(img, width, height, f"{path} frame {n}")
+                    frames.append(f)
+                    n += 1
+            finally:
+                cap.release()
             if n == 0:
                 raise UserError(f"{path}: video has no readable frame")
             notes.append({"input": str(path), "frames": n, "resized": bool(resized)})

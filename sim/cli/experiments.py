@@ -5,8 +5,8 @@ from __future__ import annotations
 from golden.match import MATCH_RATIO
 
 from ..experiments.tables import pct
-from ..io import UserError
-from .options import add_config, config_overrides_from_args, parse_bits, parse_depth_list, parse_size, workers
+from .options import (add_config, config_overrides_from_args, frame_size, parse_bits, parse_depth_list,
+                      positive_float, positive_int, ratio, workers)
 
 __all__ = ["add_parsers", "cmd_reproduce", "cmd_sweep"]
 
@@ -34,13 +34,11 @@ def cmd_sweep(args):
 
     cluster = args.cluster or f"local:{workers(args.workers)}"
     parse_cluster(cluster)
-    w, h = parse_size(args.size)
+    w, h = args.size
     base = config_overrides_from_args(args)
     make_config(**{**base, "width": w, "height": h})      # a bad size: one line, before any work
     if args.what == "fifo-depth":
         depths = parse_depth_list(args.depths)
-        if args.frames is not None and args.frames < 1:
-            raise UserError("--frames must be >= 1")
         plan(fifo_space(w, h, depths, args.frames, args.pixel_hz, base))     # every mistake before any output
     else:
         bits = parse_bits(args.bits)
@@ -59,7 +57,7 @@ def add_parsers(sub) -> None:
     r.add_argument("--out", default="reproduce", metavar="DIR", help="output directory (default ./reproduce)")
     r.add_argument("--quick", action="store_true",
                    help="small inputs (64x48 FIFO frames, 2 images x 2 transforms, no 640x480): a few minutes")
-    r.add_argument("--workers", type=int, default=1, help="processes for the accuracy runs (default 1)")
+    r.add_argument("--workers", type=positive_int, default=1, help="processes for the accuracy runs (default 1)")
     r.add_argument("--hd", action="store_true", help="also 1280x720 (the hd720 preset) in the throughput table")
     r.add_argument("--area", action="store_true",
                    help="Yosys area estimate of the whole design at each resolution (slow: minutes each)")
@@ -71,13 +69,16 @@ def add_parsers(sub) -> None:
     s.add_argument("--depths", default="16,32,64,127:256:512",
                    help="fifo-depth points, comma-separated; each D (all octaves) or D0:D1:D2 "
                         "(default 16,32,64,127:256:512)")
-    s.add_argument("--frames", type=int, help="fifo-depth: frames (photographs, noise, brick, checkerboard, cycled)")
+    s.add_argument("--frames", type=positive_int,
+                   help="fifo-depth: frames (photographs, noise, brick, checkerboard, cycled)")
     s.add_argument("--bits", default="3,4,5,6,7,8,s9", help="dog-bits points: N unsigned, sN signed (default 3..8,s9)")
     s.add_argument("--quick", action="store_true", help="dog-bits: 2 images x 2 transforms")
-    s.add_argument("--ratio", type=float, default=MATCH_RATIO, help=f"dog-bits ratio test (default {MATCH_RATIO})")
-    s.add_argument("--size", default="320x240", metavar="WxH", help="frame size (default 320x240)")
-    s.add_argument("--pixel-hz", type=float, help="fifo-depth: pixel clock (default: the sensor timing's, (w + h_blank)·(h + v_blank)·fps)")
-    s.add_argument("--workers", type=int, default=1, help="Dask workers on this machine (default 1)")
+    s.add_argument("--ratio", type=ratio, default=MATCH_RATIO,
+                   help=f"dog-bits ratio test, in (0, 1) (default {MATCH_RATIO})")
+    s.add_argument("--size", type=frame_size, default="320x240", metavar="WxH", help="frame size (default 320x240)")
+    s.add_argument("--pixel-hz", type=positive_float,
+                   help="fifo-depth: pixel clock (default: the sensor timing's, (w + h_blank)·(h + v_blank)·fps)")
+    s.add_argument("--workers", type=positive_int, default=1, help="Dask workers on this machine (default 1)")
     s.add_argument("--cluster", metavar="ADDRESS|local[:N]", help="as explore --cluster (overrides --workers)")
     s.add_argument("--out", default="sweep", metavar="DIR", help="output directory (default ./sweep)")
     add_config(s)

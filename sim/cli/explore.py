@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from ..io import UserError
-from .options import parse_key_values
+from .options import nonneg_int, parse_key_values, positive_int
 
 __all__ = ["add_parsers", "cmd_explore"]
 
@@ -20,10 +20,6 @@ def cmd_explore(args):
         bad = [m for m in measure if m not in MEASUREMENTS]
         if bad or not measure:
             raise UserError(f"--measure: unknown {', '.join(bad) or 'empty list'} (known: {', '.join(MEASUREMENTS)})")
-    if args.frames is not None and args.frames < 1:
-        raise UserError(f"--frames must be >= 1, got {args.frames}")
-    if args.batch is not None and args.batch < 0:
-        raise UserError(f"--batch must be >= 0, got {args.batch}")
     space = load_space(args.space, sets=sets, measure=measure, images=args.images, frames=args.frames,
                        batch=args.batch, quick=args.quick)
     import signal
@@ -65,9 +61,10 @@ def add_parsers(sub) -> None:
     e.add_argument("--images", nargs="+", metavar="IMAGE",
                    help="frames of the cycle measurement: bundled names (coffee, camera, ..., brick), noise, "
                         "checker, or image/video files (default: the five photographs)")
-    e.add_argument("--frames", type=int, help="cycle measurement: N frames, cycling through --images "
+    e.add_argument("--frames", type=positive_int, help="cycle measurement: N frames, cycling through --images "
                                               "(default: each image once, every frame of a video)")
-    e.add_argument("--batch", type=int, help="cycle measurement: frames per Verilator run / task (0: all; default 5)")
+    e.add_argument("--batch", type=nonneg_int,
+                   help="cycle measurement: frames per Verilator run / task (0: all; default 5)")
     e.add_argument("--quick", action="store_true", help="accuracy on 2 images x 2 transforms instead of the 35 pairs")
     e.add_argument("--measure", metavar="LIST", help="comma-separated subset of accuracy,area,cycles,throughput "
                                                      "(default: the SPACE's measure, or all)")

@@ -20,8 +20,18 @@ from . import commands, experiments, explore, synth
 __all__ = ["main", "build_parser"]
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse whose usage errors (an unknown option or choice, a missing argument, a value its
+    ``type=`` refuses) are the one line ``siftrtl: error: ...`` and exit status 2 of every other user
+    mistake; the subparsers (``add_subparsers`` makes them of this class too) say where the help is."""
+
+    def error(self, message):
+        hint = f" (see {self.prog} --help)"
+        self.exit(2, f"siftrtl: error: {' '.join(str(message).split())}{hint}\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="siftrtl", description=__doc__.splitlines()[0])
+    p = _Parser(prog="siftrtl", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="cmd", required=True, metavar="SUBCOMMAND")
     commands.add_parsers(sub)
     experiments.add_parsers(sub)
@@ -32,7 +42,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:           # --help (0) or a usage error (2, already printed): a status, as below
+        return 0 if e.code is None else e.code if isinstance(e.code, int) else 2
     try:
         return int(args.func(args) or 0)
     except (UserError, SynthError, OutputError) as e:

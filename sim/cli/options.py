@@ -8,14 +8,72 @@ mistake raises :class:`sim.io.UserError` (one line, exit status 2).
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
+import math
 
 from golden.config import ConfigError, SiftConfig
 
-from ..io import UserError
+from ..io import RATIO_RANGE, UserError, check_ratio
 
 __all__ = ["add_config", "config_from_args", "descriptor_params_from_args", "parse_key_values", "parse_depths",
-           "parse_depth_list", "parse_bits", "parse_size", "workers"]
+           "parse_depth_list", "parse_bits", "parse_size", "workers", "positive_int", "nonneg_int",
+           "positive_float", "ratio", "frame_size"]
+
+
+# ---- argparse ``type=`` functions: every numeric option of every subcommand is range-checked by one of
+# these as it is parsed, so a bad value is refused the same way (one line, exit 2) before any work.
+def _number(text, kind, what):
+    try:
+        v = kind(text)
+    except (TypeError, ValueError):
+        raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}") from None
+    if isinstance(v, float) and not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}")
+    return v
+
+
+def positive_int(text) -> int:
+    """An integer >= 1."""
+    v = _number(text, int, "an integer >= 1")
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}")
+    return v
+
+
+def nonneg_int(text) -> int:
+    """An integer >= 0."""
+    v = _number(text, int, "an integer >= 0")
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}")
+    return v
+
+
+def positive_float(text) -> float:
+    """A finite number > 0."""
+    v = _number(text, float, "a finite number > 0")
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+    return v
+
+
+def ratio(text) -> float:
+    """Lowe's ratio-test threshold, as every subcommand that takes one reads it (:func:`check_ratio`)."""
+    try:
+        return check_ratio(float(text))
+    except (TypeError, ValueError):
+        raise argparse.ArgumentTypeError(f"must be a number {RATIO_RANGE}, got {text!r}") from None
+
+
+def frame_size(text) -> tuple[int, int]:
+    """``WIDTHxHEIGHT``, each an integer >= 1 (the configuration bounds the frame further)."""
+    try:
+        w, h = (int(v) for v in str(text).lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"takes WIDTHxHEIGHT, got {text!r}") from None
+    if min(w, h) < 1:
+        raise argparse.ArgumentTypeError(f"takes WIDTHxHEIGHT with both >= 1, got {text!r}")
+    return w, h
 
 
 def _parse_value(option: str, field: dataclasses.Field, text: str):
