@@ -47,7 +47,7 @@ from amaranth.lib.cdc import AsyncFFSynchronizer, FFSynchronizer
 from amaranth.vendor import AlteraPlatform
 
 from .errors import SynthError
-from .files import atomic_output, check_dir
+from .files import atomic_dir, atomic_output, check_dir
 
 __all__ = ["Device", "DEVICES", "DEFAULT_DEVICE", "DOMAINS", "StratixIIPlatform", "device", "plan",
            "read_sdc_clocks", "check_dir", "cdc_constraints"]
@@ -245,14 +245,15 @@ def plan(cfg=None, out_dir="build", *, block="top", part: str = DEFAULT_DEVICE, 
     ``block`` is a :data:`synth.verilog.BLOCKS` name or a ``wiring.Component``; for the latter,
     ``domain`` (one of DOMAINS) is where its ``sync`` logic runs (None: it uses the three by name).
     ``virtual_pins``: ``"auto"`` (when the ports exceed the package's user I/O), True or False.
-    Raises :class:`SynthError` for an unknown part or an ``out_dir`` that cannot be written."""
+    Raises :class:`SynthError` for an unknown part and :class:`OutputError` for an ``out_dir`` that
+    cannot be written; ``out_dir`` (new or not) gets the files only when all are written."""
     from golden.config import DEFAULT
 
     from .verilog import BLOCKS, build_block
 
     cfg = DEFAULT if cfg is None else cfg
     platform = StratixIIPlatform(part)      # unknown part -> SynthError before any work
-    out = check_dir(out_dir)
+    out = check_dir(out_dir)                # creates nothing: a failure below leaves no directory
     if isinstance(block, str):
         component, sync_domain = build_block(block, cfg), BLOCKS[block].domain
         name = name or f"sift_{block}"
@@ -270,7 +271,8 @@ def plan(cfg=None, out_dir="build", *, block="top", part: str = DEFAULT_DEVICE, 
     build_plan = platform.build(board, name=name, do_build=False, add_settings="\n".join(settings),
                                 add_constraints=cdc_constraints(cfg))
     _check_plan(build_plan.files, name, cfg, platform)     # before anything is written
-    _extract(build_plan, out)
+    with atomic_dir(out) as tmp:
+        _extract(build_plan, tmp)
     return {"name": name, "dir": out, "files": sorted(str(out / f) for f in build_plan.files),
             "io_bits": io_bits, "virtual_pins": virtual,
             "qsf": out / f"{name}.qsf", "sdc": out / f"{name}.sdc", "v": out / f"{name}.v"}
