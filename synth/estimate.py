@@ -48,6 +48,7 @@ from amaranth.hdl import Cat, Elaboratable, Module, Signal, Value
 from amaranth.lib import wiring
 
 from .errors import SynthError
+from .files import atomic_output
 from .platform import DEFAULT_DEVICE, Device, device
 
 __all__ = ["estimate", "estimate_block", "fmax_block", "format_table", "stratix2_ram_blocks",
@@ -160,7 +161,8 @@ def estimate_block(block, cfg=None, *, part: str = DEFAULT_DEVICE, name="top", t
         mems = dumped_memories(pathlib.Path(d, "mems.txt").read_text())
         if keep_dir is not None:
             for f in ("design.il", "yosys.log"):
-                shutil.copy(pathlib.Path(d, f), pathlib.Path(keep_dir, f"{name}.{f}"))
+                with atomic_output(pathlib.Path(keep_dir, f"{name}.{f}")) as tmp:
+                    shutil.copyfile(pathlib.Path(d, f), tmp)
     _, pre_design = parse_stat(pre)
     cells, _ = parse_stat(post)
     ram = {"m512": 0, "m4k": 0, "mram": 0}
@@ -216,7 +218,8 @@ def estimate(cfg=None, blocks=None, *, part: str = DEFAULT_DEVICE, fmax=False, p
     ``blocks`` defaults to Table II's rows (:data:`TABLE_BLOCKS`) plus ``top``. A block that does
     not exist yet is listed in ``skipped`` with the reason instead of failing the whole estimate.
     ``total`` is the ``top`` row when it was estimated, otherwise the sum of the other rows
-    (``total["block"]`` says which)."""
+    (``total["block"]`` says which). ``progress`` is called with each block's name as it starts; one
+    with a ``stage`` method (:class:`synth.progress.BlockProgress`) also hears of the nextpnr run."""
     from golden.config import DEFAULT
 
     from .verilog import BlockUnavailable
@@ -237,6 +240,8 @@ def estimate(cfg=None, blocks=None, *, part: str = DEFAULT_DEVICE, fmax=False, p
             skipped[b] = f"synthesis failed: {str(e).splitlines()[-1] if str(e) else e}"
             continue
         if fmax:
+            if hasattr(progress, "stage"):
+                progress.stage("nextpnr")
             try:
                 row["fmax_mhz_ecp5"] = fmax_block(b, cfg, timeout=fmax_timeout)
             except (RuntimeError, SynthError) as e:
@@ -381,7 +386,8 @@ def fmax_block(block, cfg=None, *, name="top", timeout=1800, seed=1, log_dir=Non
         log = logf.read_text() if logf.exists() else ""
         if log_dir is not None and log:
             pathlib.Path(log_dir).mkdir(parents=True, exist_ok=True)
-            pathlib.Path(log_dir, f"{name}.nextpnr.log").write_text(log)
+            with atomic_output(pathlib.Path(log_dir, f"{name}.nextpnr.log")) as tmp:
+                pathlib.Path(tmp).write_text(log)
     if r is not None and r.returncode != 0:
         raise RuntimeError("nextpnr-ecp5 failed: " + (r.stderr or log)[-800:])
     found = {}
