@@ -4,12 +4,14 @@
 from __future__ import annotations
 
 import math
+import pathlib
 
 import numpy as np
 
 
 __all__ = ["plot_features", "plot_matches", "plot_fifo", "plot_dogs", "plot_bars", "plot_sweep_fifo",
-           "plot_sweep_bits", "plot_accuracy", "plot_pareto"]
+           "plot_sweep_bits", "plot_accuracy", "plot_pareto", "check_plot", "plot_format", "rate_limits",
+           "rate_label"]
 
 
 def _plt():
@@ -17,6 +19,62 @@ def _plt():
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     return plt
+
+
+def plot_format(path) -> str:
+    """The image format of ``path``, from its extension (``png`` without one), as savefig names it."""
+    return pathlib.Path(path).suffix[1:].lower() or "png"
+
+
+def check_plot(path) -> pathlib.Path:
+    """Fail with :class:`synth.files.OutputError` before any work when ``path`` cannot be written or
+    names a format matplotlib cannot write."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    from synth.files import OutputError, check_writable
+
+    formats = FigureCanvasBase.get_supported_filetypes()
+    fmt = plot_format(path)
+    if fmt not in formats:
+        raise OutputError(f"{path}: matplotlib cannot write .{fmt} images (it writes {', '.join(sorted(formats))})")
+    return check_writable(path)
+
+
+def _save(fig, path, **kw) -> None:
+    """``fig.savefig`` through :func:`synth.files.atomic_output`, then close ``fig``: no half-written
+    plot under ``path`` if saving fails. The format is passed explicitly (the temporary name keeps the
+    extension too), so a ``path`` without one is a PNG as with savefig itself."""
+    from synth.files import atomic_output
+
+    try:
+        with atomic_output(path) as tmp:
+            fig.savefig(tmp, format=plot_format(path), **kw)
+    finally:
+        _plt().close(fig)
+
+
+def rate_limits(values, margin: float = 0.15, min_span: float = 0.02) -> tuple[float, float]:
+    """y-limits for rates in [0, 1] fitted to ``values`` (None ignored): their range widened by
+    ``margin`` of itself on each side (at least ``min_span`` in all), clipped to [0, 1]. A 0-1 axis
+    hides differences of a few points between rates of 0.9 to 0.95."""
+    v = [float(x) for x in values if x is not None and math.isfinite(float(x))]
+    if not v:
+        return 0.0, 1.0
+    lo, hi = min(v), max(v)
+    pad = max((hi - lo) * margin, (min_span - (hi - lo)) / 2)
+    lo, hi = max(0.0, lo - pad), min(1.0, hi + pad)
+    if hi - lo < min_span:           # against a bound of [0, 1]: widen on the other side
+        lo, hi = (max(0.0, hi - min_span), hi) if hi >= 1.0 else (lo, min(1.0, lo + min_span))
+    return lo, hi
+
+
+def rate_label(label: str, limits, percent: bool = False) -> str:
+    """``label``, saying where the axis starts when it does not start at 0 (``limits`` as fractions;
+    ``percent``: the axis shows them as percentages)."""
+    lo = limits[0]
+    if lo <= 0:
+        return label
+    return f"{label} (axis from {100 * lo:.0f} %, not 0)" if percent else f"{label} (axis from {lo:.2f}, not 0)"
 
 
 def plot_features(path, frame: np.ndarray, records: list[dict], title: str = "") -> None:
@@ -38,8 +96,7 @@ def plot_features(path, frame: np.ndarray, records: list[dict], title: str = "")
     ax.set_axis_off()
     ax.set_title(title or f"{len(records)} features (red/green/blue = octave 0/1/2)", fontsize=8)
     fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def plot_matches(path, img_a, img_b, pairs, correct=None, title: str = "") -> None:
@@ -58,8 +115,7 @@ def plot_matches(path, img_a, img_b, pairs, correct=None, title: str = "") -> No
     ax.set_axis_off()
     ax.set_title(title or f"{len(pairs)} matches", fontsize=8)
     fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def plot_fifo(path, run, depths) -> None:
@@ -82,8 +138,7 @@ def plot_fifo(path, run, depths) -> None:
     axes[-1].set_xlabel("time at the configured clocks (ms)")
     fig.suptitle(f"DoG->Kp FIFO occupancy, {run.n_frames} frame(s); dropped {run.fifo_dropped}", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def plot_dogs(path, dogs0, cfg, scales=(0, 1, 2)):
@@ -98,11 +153,13 @@ def plot_dogs(path, dogs0, cfg, scales=(0, 1, 2)):
     fig.suptitle(f"DoG images, {cfg.dog_bits}-bit {'signed' if cfg.dog_signed else 'unsigned'} "
                  "(black pixels shown white, as Fig. 10)", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    _save(fig, path)
 
 
-def plot_bars(path, labels, series: dict, title, ylabel="", ylim=None):
+def plot_bars(path, labels, series: dict, title, ylabel="", ylim=None, rate=False):
+    """Grouped bars, one group per label and one bar per series. ``rate``: the values are rates in
+    [0, 1] and the y axis is fitted to them (:func:`rate_limits`, said in the label when it does not
+    start at 0) unless ``ylim`` is given."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(max(5, 0.9 * len(labels) + 2), 3.2), dpi=100)
     n = len(series)
@@ -111,14 +168,16 @@ def plot_bars(path, labels, series: dict, title, ylabel="", ylim=None):
         ax.bar(x + (k - (n - 1) / 2) * 0.8 / n, [v if v is not None else 0 for v in vals], 0.8 / n, label=name)
     ax.set_xticks(x)
     ax.set_xticklabels(labels, fontsize=7, rotation=20)
+    if rate and not ylim:
+        ylim = rate_limits([v for vals in series.values() for v in vals])
+        ylabel = rate_label(ylabel, ylim)
     ax.set_ylabel(ylabel)
     if ylim:
         ax.set_ylim(*ylim)
     ax.legend(fontsize=7)
     ax.set_title(title, fontsize=9)
     fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def plot_sweep_fifo(path, pts, order, size, octaves, worst, worst_need) -> None:
@@ -140,8 +199,7 @@ def plot_sweep_fifo(path, pts, order, size, octaves, worst, worst_need) -> None:
         ax.legend(fontsize=7)
     fig.suptitle(f"FIFO depth sweep, {len(order)} frames {w}x{h} (worst: {worst} needs {worst_need})", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def plot_sweep_bits(path, pts, n_images, n_transforms) -> None:
@@ -152,16 +210,17 @@ def plot_sweep_bits(path, pts, n_images, n_transforms) -> None:
     a1.bar(x, [p["features_per_frame"] for p in pts], color="#9ecae1", label="features/frame")
     a1.set_ylabel("features per frame")
     a2 = a1.twinx()
-    a2.plot(x, [p["correct_rate"] for p in pts], "o-", color="#d62728", label="correct-match rate")
-    a2.set_ylim(0, 1)
-    a2.set_ylabel("correct-match rate")
+    rates = [p["correct_rate"] for p in pts]
+    a2.plot(x, rates, "o-", color="#d62728", label="correct-match rate")
+    lim = rate_limits(rates)
+    a2.set_ylim(*lim)
+    a2.set_ylabel(rate_label("correct-match rate", lim))
     a1.set_xticks(x)
     a1.set_xticklabels([("signed " if p["signed"] else "") + f"{p['bits']} bit" for p in pts], fontsize=7)
     a1.set_title(f"DoG width vs features and correct matches ({n_images} images x {n_transforms} transforms)",
                  fontsize=9)
     fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def plot_accuracy(path, result: dict) -> None:
@@ -171,20 +230,23 @@ def plot_accuracy(path, result: dict) -> None:
     ratios = list(next(iter(avg.values()))["by_ratio"])
     x = [float(r) for r in ratios]
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4))
+    rates = []
     for m, label, style in (("golden", "golden (= RTL)", "o-"), ("opencv", "OpenCV SIFT", "s--")):
         if m not in avg:
             continue
+        rates += [avg[m]["by_ratio"][r]["rate"] for r in ratios]
         a1.plot(x, [100 * avg[m]["by_ratio"][r]["rate"] for r in ratios], style, label=label)
         a2.plot(x, [avg[m]["by_ratio"][r]["correct"] for r in ratios], style, label=label)
-    a1.set(xlabel="ratio", ylabel="correct-match rate (%)", title="rate")
+    lim = rate_limits(rates)
+    a1.set_ylim(100 * lim[0], 100 * lim[1])
+    a1.set(xlabel="ratio", ylabel=rate_label("correct-match rate (%)", lim, percent=True), title="rate")
     a2.set(xlabel="ratio", ylabel="correct matches", title="correct matches")
     for ax in (a1, a2):
         ax.grid(alpha=0.3)
         ax.legend()
     fig.suptitle(f"{result['set']} set, {len(result['pairs'])} pairs")
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    _save(fig, path, dpi=100)
 
 def plot_pareto(path, points: list[dict], title: str, ylabel: str) -> None:
     """Accuracy against ALUTs (left) and RAM bits (right), one marker per point: the Pareto front (best
@@ -228,5 +290,4 @@ def plot_pareto(path, points: list[dict], title: str, ylabel: str) -> None:
     axes[0].set_ylabel(ylabel)
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    _save(fig, path)

@@ -23,13 +23,14 @@ command line is :mod:`sim.cli.experiments`.
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import numpy as np
 
 from golden.config import SiftConfig, preset
 from golden.match import MATCH_RATIO
 
-from ..io import PHOTOS, UserError, write_json
+from ..io import PHOTOS, UserError, atomic_output, write_json
 from .common import eval_task, out_dir, photo, pool_map, run_verilator
 from .tables import PAPER, kp_measured, markdown, table1
 
@@ -252,7 +253,7 @@ def reproduce(out, quick: bool = False, workers: int = 1, quiet: bool = False, h
     labels = [n for n, *_ in variants[2:]]
     plot_bars(out / "ablations.png", [n.replace("fig5: ", "").replace("fig2: ", "") for n in labels],
               {"golden correct-match rate": [acc[n]["average"]["golden"]["by_ratio"]["0.6"]["rate"] for n in labels]},
-              "Fig. 5 / Fig. 2 subset: correct-match rate at ratio 0.6 (golden model)", "rate", (0, 1))
+              "Fig. 5 / Fig. 2 subset: correct-match rate at ratio 0.6 (golden model)", "rate", rate=True)
     done(5, t0)
 
     # 6. report
@@ -314,7 +315,8 @@ def reproduce(out, quick: bool = False, workers: int = 1, quiet: bool = False, h
     }
     report["wall_s"] = round(time.perf_counter() - t_start, 1)
     write_json(str(out / "report.json"), report)
-    (out / "report.md").write_text(markdown(report))
+    with atomic_output(out / "report.md") as tmp:
+        Path(tmp).write_text(markdown(report))
     bar.update(1)
     bar.close()
     return report
