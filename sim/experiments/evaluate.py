@@ -49,7 +49,8 @@ from ..io import DATA, PHOTOS
 from .datasets import DEV_TRANSFORMS, SETS, Pair, pairs as set_pairs
 
 __all__ = ["DATA", "IMAGES", "TRANSFORMS", "RATIOS", "METHODS", "load_image", "golden_features",
-           "opencv_features", "score_pair", "pool", "evaluate", "format_table", "format_groups", "bench_golden"]
+           "opencv_features", "score_pair", "pool", "evaluate", "format_table", "format_groups", "bench_golden",
+           "format_bench_golden"]
 
 IMAGES = PHOTOS
 TRANSFORMS = DEV_TRANSFORMS
@@ -364,3 +365,42 @@ def bench_golden(img: np.ndarray, cfg: SiftConfig = DEFAULT, repeats: int = 5,
         "golden_features": int(n), "golden_descriptors": int(n_desc), "opencv_features": int(n_cv),
         "repeats": int(repeats), "size": [int(img.shape[1]), int(img.shape[0])],
     }
+
+
+def format_bench_golden(r: dict) -> str:
+    """:func:`bench_golden`'s result as a table with units: milliseconds per frame, microseconds per
+    descriptor, ratios as ``x`` (golden's time over the other's: above 1, golden is slower)."""
+    w, h = r["size"]
+    threads = r["opencv_threads"]
+
+    def ms(s):
+        return f"{1e3 * s:10.2f}", "ms"
+
+    def us(s):
+        return f"{1e6 * s:10.2f}", "µs"
+
+    def x(v):
+        return (f"{v:10.2f}", "x") if v != float("inf") else (f"{'-':>10}", "")
+
+    rows = [
+        ("golden model, per frame", *ms(r["golden_s_per_frame"]), "detection + descriptors"),
+        ("  detection", *ms(r["golden_detect_s"]), f"{r['golden_features']} features"),
+        ("  descriptors", *ms(r["golden_describe_s"]), f"{r['golden_descriptors']} descriptors"),
+        ("OpenCV SIFT, per frame", *ms(r["opencv_s_per_frame"]),
+         f"{r['opencv_features']} features, {threads} thread{'s' if threads != 1 else ''}"),
+        ("OpenCV SIFT, one thread", *ms(r["opencv_1thread_s_per_frame"]), ""),
+        ("golden / OpenCV", *x(r["ratio"]), "per frame"),
+        ("golden / OpenCV one thread", *x(r["ratio_1thread"]), "per frame"),
+        ("float descriptor", *us(r["descriptor_s_per_feature"]),
+         f"per descriptor ({1e3 * r['golden_describe_float_s']:.2f} ms per frame)"),
+        ("integer descriptor", *us(r["descriptor_int_s_per_feature"]),
+         f"per descriptor ({1e3 * r['golden_describe_int_s']:.2f} ms per frame, "
+         f"{r['golden_descriptors_int']} descriptors)"),
+        ("integer / float", *x(r["descriptor_int_ratio"]), "per descriptor"),
+    ]
+    lw = max(len(n) for n, *_ in rows)
+    head = f"{'':<{lw}}  {'value':>10} {'unit':<4}  note"
+    lines = [f"golden model vs OpenCV SIFT on one {w}x{h} frame, median of {r['repeats']} runs", head,
+             "-" * max(len(head), 72)]
+    lines += [f"{n:<{lw}}  {v} {u:<4}  {note}".rstrip() for n, v, u, note in rows]
+    return "\n".join(lines)
