@@ -79,7 +79,8 @@ def simulate(component, inputs: dict, outputs: dict, *, clocks: dict, backend: s
              port_domains: dict | None = None, gap: float = 0.0, stall: float = 0.0, seed: int = 0,
              max_cycles: int = 10_000_000, quiet_cycles: int = 100, reset_cycles: int = 0, busy=None,
              vcd: str | None = None, monitors=None, monitor_every: int = 1, timed=None, pulses=None,
-             cache_dir: str | None = None, build_jobs: int | None = None) -> SimResult:
+             cache_dir: str | None = None, build_jobs: int | None = None, vcd_cycles=None,
+             vcd_limit: int | None = None) -> SimResult:
     """Cycle-simulate ``component`` (a ``wiring.Component``) with stream stimulus.
 
     ``inputs``: ``{port: [payload, ...]}``, payloads as ints (packed bits) or dicts for the layout;
@@ -88,7 +89,10 @@ def simulate(component, inputs: dict, outputs: dict, *, clocks: dict, backend: s
     ``port_domains``: ``{port or monitor: domain}`` (default: ``"sync"`` if clocked, else the first
     domain). ``monitors``: names of non-stream output ports to sample every ``monitor_every`` edges of
     their domain. ``gap``/``stall``: per-cycle probability that a source idles / a sink refuses.
-    ``vcd``: write a waveform there. ``busy``: a 1-bit output port; a sink with count ``None`` only
+    ``vcd``: write a waveform there (checked before anything runs; written under a temporary name);
+    ``vcd_cycles``: only the cycles ``N`` (the first N) or ``(start, end)`` of the fastest clock
+    (default: ``vcd.cycles`` of a :class:`sim.backends.vcd.VcdPath`, else all of them, refused when
+    expected to pass ``vcd_limit`` bytes, default 1 GB or ``$SIFTRTL_VCD_LIMIT``). ``busy``: a 1-bit output port; a sink with count ``None`` only
     counts quiet edges while it reads 0 (so "until quiet" can mean "until the design is idle"); a list
     of such ports (each in its own domain) counts while all read 0. ``timed``: ``{input port: edge
     numbers}`` makes that input a camera: item k is presented (valid high) for exactly the one cycle
@@ -102,14 +106,22 @@ def simulate(component, inputs: dict, outputs: dict, *, clocks: dict, backend: s
                      monitors=monitors, gap=gap, stall=stall, seed=seed, max_cycles=max_cycles,
                      quiet_cycles=quiet_cycles, reset_cycles=reset_cycles, monitor_every=monitor_every,
                      busy=busy, timed=timed, pulses=pulses)
+    if backend not in BACKENDS:
+        raise ValueError(f"backend {backend!r} not in {BACKENDS}")
+    window, limit = None, None
+    if vcd is not None:
+        from .vcd import check_vcd_path, parse_vcd_cycles, vcd_limit as default_limit, window_fs
+        check_vcd_path(vcd)
+        cycles = parse_vcd_cycles(vcd_cycles if vcd_cycles is not None else getattr(vcd, "cycles", None))
+        window = None if cycles is None else window_fs(plan, cycles)
+        limit = default_limit(vcd_limit)
     if backend == "verilator":
         from . import verilator
-        res = verilator.run_plan(plan, vcd=vcd, cache_dir=cache_dir, build_jobs=build_jobs)
-    elif backend == "pysim":
-        from . import pysim
-        res = pysim.run_plan(plan, vcd=vcd)
+        res = verilator.run_plan(plan, vcd=vcd, cache_dir=cache_dir, build_jobs=build_jobs, vcd_window=window,
+                                 vcd_limit=limit)
     else:
-        raise ValueError(f"backend {backend!r} not in {BACKENDS}")
+        from . import pysim
+        res = pysim.run_plan(plan, vcd=vcd, vcd_window=window, vcd_limit=limit)
     res.shapes = {s.name: s.shape for s in plan.outputs}
     return res
 

@@ -15,6 +15,8 @@
 #include <cstdio>
 #include <cstdlib>
 #include <string>
+#include <sys/stat.h>
+#include <unistd.h>
 #include <vector>
 
 static inline uint64_t splitmix64(uint64_t &s) {
@@ -64,11 +66,16 @@ int main(int argc, char **argv) {
     std::string dir = argv[1];
     VerilatedContext *ctxp = new VerilatedContext;
     Vtop *top = new Vtop{ctxp};
+    // A run killed with its parent (SIGKILL, no chance to clean up) must not keep simulating: the loop
+    // checks now and then that the parent is still the one that started it.
+    const pid_t parent = getppid();
 #ifdef SIFTRTL_TRACE
     ctxp->traceEverOn(true);
     VerilatedVcdC *tfp = new VerilatedVcdC;
     top->trace(tfp, 99);
-    tfp->open(argc > 2 ? argv[2] : (dir + "/trace.vcd").c_str());
+    std::string vcd_path = argc > 2 ? argv[2] : (dir + "/trace.vcd");
+    tfp->open(vcd_path.c_str());
+    if (!tfp->isOpen()) { fprintf(stderr, "cannot open the VCD file %s\n", vcd_path.c_str()); return 4; }
     const bool trace = true;
 #else
     const bool trace = false;
@@ -84,6 +91,9 @@ int main(int argc, char **argv) {
                                   fall[d] = UINT64_MAX; cyc[d] = 0; }
     uint64_t max_cycles = rd(pf), quiet = rd(pf), reset_cycles = rd(pf), gap_thr = rd(pf),
              stall_thr = rd(pf), every = rd(pf);
+    // the VCD window [vcd_lo, vcd_hi) in femtoseconds, and the size at which a VCD run gives up
+    uint64_t vcd_lo = rd(pf), vcd_hi = rd(pf), vcd_limit = rd(pf);
+    (void)vcd_lo; (void)vcd_hi; (void)vcd_limit;
     Src src[NIN > 0 ? NIN : 1];
     Snk snk[NOUT > 0 ? NOUT : 1];
     Mon mon[NMON > 0 ? NMON : 1];
@@ -92,16 +102,27 @@ int main(int argc, char **argv) {
                                     if (src[i].timed) src[i].times = load64(dir + "/in" + std::to_string(i) + ".times"); }
     for (int j = 0; j < NOUT; ++j) { snk[j].count = rd(pf); snk[j].rng = rd(pf); }
     fclose(pf);
+    { FILE *mf = fopen((dir + "/started").c_str(), "w"); if (mf) fclose(mf); }
     (void)gap_thr; (void)stall_thr; (void)every; (void)quiet; (void)half; (void)F; (void)fall; (void)mon;
     // initial state: the post-edge update of every domain at time 0
     for (int d = 0; d < D; ++d) R[d] = true;
 //@@ UPDATE_AT_0
     ctxp->time(0); top->eval();
 #ifdef SIFTRTL_TRACE
-    tfp->dump(0);
+    uint64_t dumps = 0;
+    auto dump = [&](uint64_t at) {
+        if (at < vcd_lo || at >= vcd_hi) return true;
+        tfp->dump(at);
+        if ((++dumps & 0xFFFF) == 0 && vcd_limit != UINT64_MAX) {
+            struct stat st;
+            if (stat(vcd_path.c_str(), &st) == 0 && (uint64_t)st.st_size > vcd_limit) return false;
+        }
+        return true;
+    };
+    dump(0);
 #endif
     const char *stop = nullptr;
-    uint64_t t = 0;
+    uint64_t t = 0, spins = 0;
     auto t0 = std::chrono::steady_clock::now();
     std::clock_t c0 = std::clock();
     for (;;) {
@@ -115,7 +136,7 @@ int main(int argc, char **argv) {
 //@@ FALL
             top->eval();
 #ifdef SIFTRTL_TRACE
-            tfp->dump(t);
+            if (!dump(t)) { stop = "vcd_limit"; break; }
 #endif
             continue;
         }
@@ -134,7 +155,7 @@ int main(int argc, char **argv) {
         else for (int d = 0; d < D; ++d) if (cyc[d] >= max_cycles) stop = "max_cycles";
         if (stop) {
 #ifdef SIFTRTL_TRACE
-            tfp->dump(t);
+            dump(t);
 #endif
             break;
         }
@@ -142,8 +163,9 @@ int main(int argc, char **argv) {
 //@@ UPDATE
         top->eval();
 #ifdef SIFTRTL_TRACE
-        tfp->dump(t);
+        if (!dump(t)) { stop = "vcd_limit"; break; }
 #endif
+        if ((++spins & 0xFFFFF) == 0 && getppid() != parent) { fprintf(stderr, "parent gone\n"); return 3; }
     }
     double sim_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     double cpu_s = double(std::clock() - c0) / CLOCKS_PER_SEC;

@@ -13,6 +13,7 @@ as the C++ harness of ``sim/backends/verilator.py``: identical outputs and cycle
 
 from __future__ import annotations
 
+import os
 import random
 import time
 
@@ -135,8 +136,10 @@ def _seconds(dt_fs: int) -> float:
     return s
 
 
-def run_plan(plan, vcd: str | None = None):
-    """Run a ``sim.backends.Plan`` under pysim; returns a ``sim.backends.SimResult``."""
+def run_plan(plan, vcd: str | None = None, vcd_window=None, vcd_limit=None):
+    """Run a ``sim.backends.Plan`` under pysim; returns a ``sim.backends.SimResult``. ``vcd_window``:
+    ``(lo, hi)`` femtoseconds of waveform to keep; without one the VCD stops the run when it passes
+    ``vcd_limit`` bytes (see :mod:`sim.backends.vcd`)."""
     from .plan import SimResult, monitor_array, monitor_value, splitmix64
 
     t_start = time.perf_counter()
@@ -162,7 +165,9 @@ def run_plan(plan, vcd: str | None = None):
     srcs_of = [[x for x in srcs if x["d"] == i] for i in range(D)]
     snks_of = [[x for x in snks if x["d"] == i] for i in range(D)]
     mons_of = [[x for x in mons if x["d"] == i] for i in range(D)]
-    out = {"cycles": [0] * D, "stop": None, "t": 0, "final": {}, "sim_s": 0.0}
+    out = {"cycles": [0] * D, "stop": None, "t": 0, "final": {}, "sim_s": 0.0, "events": 0}
+    vcd_file = {"path": None}
+    check_size = trace and vcd_window is None and vcd_limit is not None
 
     async def tb(ctx):
         cyc = out["cycles"]
@@ -297,14 +302,36 @@ def run_plan(plan, vcd: str | None = None):
                 out["final"] = {x["m"].name: monitor_value(ctx.get(x["m"].signal) & x["mask"], x["m"].shape)
                                 for x in mons}
                 break
+            out["events"] += 1
+            if check_size and out["events"] % 1024 == 0 and os.path.getsize(vcd_file["path"]) > vcd_limit:
+                out["stop"], out["t"] = "vcd_limit", t
+                break
             # 4. post-edge update
             update(R)
         out["sim_s"], out["cpu_s"] = time.perf_counter() - t0, time.process_time() - c0
 
     sim.add_testbench(tb)
     if vcd:
-        with sim.write_vcd(vcd):
-            sim.run()
+        from ..io import atomic_output
+        from .vcd import fastest, too_large, window_filter
+        with atomic_output(vcd) as tmp_vcd:
+            vcd_file["path"] = tmp_vcd
+            if vcd_window is None:
+                with sim.write_vcd(tmp_vcd):
+                    sim.run()
+                if out["stop"] == "vcd_limit":
+                    fi = fastest(plan)
+                    raise too_large(vcd, os.path.getsize(tmp_vcd), vcd_limit, out["cycles"][fi], doms[fi].name,
+                                    reached=True)
+            else:
+                full = tmp_vcd + ".all"
+                try:
+                    with sim.write_vcd(full):
+                        sim.run()
+                    window_filter(full, tmp_vcd, *vcd_window)
+                finally:
+                    if os.path.exists(full):
+                        os.unlink(full)
     else:
         sim.run()
     return SimResult(
