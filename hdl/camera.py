@@ -15,8 +15,9 @@ for that ``first`` either, that frame is lost as well. Every filter, OriMag stag
 (:func:`golden.dog.cut_frame`) and the next frame is exact.
 
 Monitors (one ``monitor`` member, :func:`~hdl.layouts.camera_monitor_layout`, the camera's domain):
-``overrun`` (sticky), ``lost`` (saturating, since reset), ``lost_frame`` (saturating, pixels of the
-current frame lost: reset by each ``first`` pixel the camera sends), ``frames`` (``first`` pixels sent:
+``overrun`` (sticky), ``lost`` (saturating, since reset), ``lost_frame`` (pixels of the current frame
+lost: reset by each ``first`` pixel the camera sends; ``frame_bits`` wide, which
+:func:`~hdl.layouts.frame_count_bits` makes a whole frame's worth, so it never saturates), ``frames`` (``first`` pixels sent:
 the camera frame number plus one) and ``frames_in`` (frames whose ``last`` pixel the DoG block took).
 
 Latency 1 cycle; the design never holds the camera: the stream rule "valid stays until ready" is the
@@ -35,13 +36,14 @@ __all__ = ["CameraInput"]
 
 
 class CameraInput(wiring.Component):
-    """A camera's pixel bus (``i``, no ready) into a pixel stream (``o``) with overrun accounting."""
+    """A camera's pixel bus (``i``, no ready) into a pixel stream (``o``) with overrun accounting;
+    ``frame_bits``: width of the per-frame count ``monitor.lost_frame``."""
 
-    def __init__(self):
+    def __init__(self, frame_bits: int = 20):
         super().__init__({
             "i": In(camera_signature()),
             "o": Out(pixel_stream()),
-            "monitor": Out(camera_monitor_layout()),
+            "monitor": Out(camera_monitor_layout(frame_bits)),
         })
 
     def elaborate(self, platform):

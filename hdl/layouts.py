@@ -101,16 +101,29 @@ def kp_stats_layout() -> data.StructLayout:
 KP_STATS_INIT = {"cand_cycles_min": 0xFFFF, "check_cycles_min": 0xFFFF}
 
 
-def fifo_monitor_layout(depth: int, count_bits: int = 16) -> data.StructLayout:
+def frame_count_bits(cfg) -> int:
+    """Width of a per-frame loss counter that cannot saturate: it holds every pixel of a frame
+    (``width * height``), the most a frame can lose of camera pixels or of any octave's DoG words."""
+    return max(1, (cfg.width * cfg.height).bit_length())
+
+
+#: Width of the loss counters that run since reset (totals): 2**32 - 1 words or pixels, over 50,000
+#: VGA frames lost whole; a total that reaches it stays there and the reports say it saturated.
+TOTAL_BITS = 32
+
+
+def fifo_monitor_layout(depth: int, count_bits: int = TOTAL_BITS, frame_bits: int = 20) -> data.StructLayout:
     """The monitors of one DoG->Kp FIFO (:class:`hdl.kp.fifo.KpFifo`, write domain) of up to ``depth``
     words: ``level`` (conservative occupancy), ``max_level`` (of the current frame), ``max_level_total``
-    (since reset), the sticky ``overflow`` flag, the saturating ``dropped`` count, ``frames`` (the
+    (since reset), the sticky ``overflow`` flag, the saturating ``dropped`` count since reset,
+    ``dropped_frame`` (words of the current frame dropped: cleared by each ``first`` word offered;
+    ``frame_bits`` wide, :func:`frame_count_bits`, so that it cannot saturate), ``frames`` (the
     ``first`` words offered to the FIFO: the number of the frame being written, plus one) and
     ``written`` (words of that frame written: the prefix of the frame that reaches Kp)."""
     from amaranth.hdl import unsigned as u
     lvl = u(max(1, int(depth).bit_length()))
     return data.StructLayout({"level": lvl, "max_level": lvl, "max_level_total": lvl, "overflow": 1,
-                              "dropped": count_bits, "frames": 16, "written": 24})
+                              "dropped": count_bits, "dropped_frame": frame_bits, "frames": 16, "written": 24})
 
 
 def descriptor_layout(cfg) -> data.StructLayout:
@@ -134,7 +147,7 @@ def desc_status_layout(cfg) -> data.StructLayout:
     orientation), while ``work_cycles`` counts all ``c``."""
     from amaranth.hdl import unsigned
     q = unsigned(max(1, cfg.desc_queue_depth.bit_length()))
-    return data.StructLayout({"features": 24, "descriptors": 24, "dropped_full": 16, "dropped_late": 16,
+    return data.StructLayout({"features": 24, "descriptors": 24, "dropped_full": 24, "dropped_late": 24,
                               "overflow": 1, "late": 1, "queue_max": data.ArrayLayout(q, cfg.octaves),
                               "work_cycles": 32, "feature_cycles_min": 16, "feature_cycles_max": 16,
                               "desc_cycles_min": 16, "desc_cycles_max": 16})
@@ -152,13 +165,15 @@ def camera_signature():
     return wiring.Signature({"valid": Out(1), "payload": Out(pixel_layout())})
 
 
-def camera_monitor_layout() -> data.StructLayout:
+def camera_monitor_layout(frame_bits: int = 20) -> data.StructLayout:
     """The camera interface's monitors (:class:`hdl.camera.CameraInput`): sticky ``overrun``, pixels
-    ``lost`` since reset and in the current frame (``lost_frame``), both saturating, ``frames`` (``first``
-    pixels the camera sent) and ``frames_in`` (frames whose last pixel the DoG block took)."""
-    return data.StructLayout({"overrun": 1, "lost": 24, "lost_frame": 20, "frames": 16, "frames_in": 16})
+    ``lost`` since reset (:data:`TOTAL_BITS`, saturating) and in the current frame (``lost_frame``,
+    ``frame_bits`` wide: :func:`frame_count_bits` holds a whole frame), ``frames`` (``first`` pixels the
+    camera sent) and ``frames_in`` (frames whose last pixel the DoG block took)."""
+    return data.StructLayout({"overrun": 1, "lost": TOTAL_BITS, "lost_frame": frame_bits, "frames": 16,
+                              "frames_in": 16})
 
 
-__all__ += ["descriptor_layout", "desc_status_layout", "DESC_STATUS_INIT"]
+__all__ += ["descriptor_layout", "desc_status_layout", "DESC_STATUS_INIT", "frame_count_bits", "TOTAL_BITS"]
 __all__ += ["feature_layout", "feature_stream", "tagged_feature_layout", "FRAME_BITS", "kp_stats_layout", "KP_STATS_INIT", "fifo_monitor_layout",
             "camera_signature", "camera_monitor_layout"]

@@ -44,7 +44,7 @@ from .dog import DoGBlock
 from .kp import KpBlock
 from .layouts import KP_STATS_INIT, camera_monitor_layout, camera_signature, fifo_monitor_layout, \
     kp_stats_layout, orimag_layout, pixel_layout, tagged_feature_layout, descriptor_layout, desc_status_layout, \
-    DESC_STATUS_INIT
+    DESC_STATUS_INIT, frame_count_bits
 from .descriptor import DescriptorEngine
 from .orimag import OriMag
 
@@ -88,8 +88,9 @@ class SiftTop(wiring.Component):
             "camera": In(camera_signature()),
             "orimag": Out(stream.Signature(orimag_layout(cfg))).array(cfg.octaves),
             "features": Out(stream.Signature(tagged_feature_layout(cfg))),
-            "camera_status": Out(camera_monitor_layout()),
-            "fifo": Out(data.ArrayLayout(fifo_monitor_layout(max(cfg.fifo_depths)), cfg.octaves)),
+            "camera_status": Out(camera_monitor_layout(frame_count_bits(cfg))),
+            "fifo": Out(data.ArrayLayout(fifo_monitor_layout(max(cfg.fifo_depths), frame_bits=frame_count_bits(cfg)),
+                                         cfg.octaves)),
             "kp_stats": Out(data.ArrayLayout(kp_stats_layout(), self.cores), init=[KP_STATS_INIT] * self.cores),
             "busy_pixel": Out(1),
             "busy_kp": Out(1),
@@ -103,7 +104,7 @@ class SiftTop(wiring.Component):
     def elaborate(self, platform):
         cfg = self.cfg
         m = Module()
-        m.submodules.camera_in = cam = DomainRenamer("pixel")(CameraInput())
+        m.submodules.camera_in = cam = DomainRenamer("pixel")(CameraInput(frame_count_bits(cfg)))
         m.submodules.dog = dog = DomainRenamer("pixel")(DoGBlock(cfg))
         m.submodules.orimag = orimag = DomainRenamer("orimag")(OriMag(cfg))
         # DoG->Kp FIFOs (pixel -> kp, drop when full, never back-pressure), arbiter(s) and Kp core(s)

@@ -244,9 +244,11 @@ def test_frame_whose_first_word_found_no_room_is_dropped_whole():
 
 def test_one_word_frame_max_level_and_widths():
     """A frame of one word into an empty FIFO peaks at exactly 1; the monitor's fields are as wide as
-    the status readout expects (level up to the depth, a 16-bit drop count by default)."""
+    the status readout expects (level up to the depth, a 32-bit drop count since reset by default, and
+    a per-frame count that holds a whole 320x240 frame: 17 bits)."""
     dut = KpFifo(DEFAULT, 127)
-    assert len(dut.monitor.level) == 7 and len(dut.monitor.max_level) == 7 and len(dut.monitor.dropped) == 16
+    assert len(dut.monitor.level) == 7 and len(dut.monitor.max_level) == 7 and len(dut.monitor.dropped) == 32
+    assert len(dut.monitor.dropped_frame) == 17
     assert len(KpFifo(DEFAULT, 5, count_bits=6).monitor.dropped) == 6
     mon, got = _burst(dut, [word(5, 1)], reads=True)
     assert len(got) == 1 and mon["max_level"] == 1 and mon["level"] == 0 and mon["written"] == 1, mon

@@ -11,8 +11,8 @@ from amaranth.hdl import Cat, DomainRenamer, Module, Signal
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
-from ..layouts import FRAME_BITS, KP_STATS_INIT, dog_layout, fifo_monitor_layout, kp_stats_layout, \
-    tagged_feature_layout
+from ..layouts import FRAME_BITS, KP_STATS_INIT, dog_layout, fifo_monitor_layout, frame_count_bits, \
+    kp_stats_layout, tagged_feature_layout
 from .arbiter import LowestFirstArbiter
 from .core import Kp
 from .fifo import KpFifo
@@ -52,7 +52,8 @@ class KpBlock(wiring.Component):
         super().__init__({
             "i": In(stream.Signature(dog_layout(cfg))).array(cfg.octaves),
             "o": Out(stream.Signature(tagged_feature_layout(cfg))),
-            "fifo": Out(data.ArrayLayout(fifo_monitor_layout(max(cfg.fifo_depths)), cfg.octaves)),
+            "fifo": Out(data.ArrayLayout(fifo_monitor_layout(max(cfg.fifo_depths), frame_bits=frame_count_bits(cfg)),
+                                         cfg.octaves)),
             "busy": Out(1),
             "stats": Out(data.ArrayLayout(kp_stats_layout(), len(self.groups)),
                          init=[KP_STATS_INIT] * len(self.groups)),

@@ -18,7 +18,8 @@ clock a FIFO needs about 4 words of depth just to cover the round trip (irreleva
 decisive for the tests' 2-word FIFOs).
 
 No back-pressure. The camera cannot wait, so ``i.ready`` is always 1. A word that finds the FIFO full is
-dropped: the sticky ``overflow`` flag is set and ``dropped`` (saturating) counts it.
+dropped: the sticky ``overflow`` flag is set, ``dropped`` (saturating, since reset) and
+``dropped_frame`` (the current frame's, wide enough for a whole frame) count it.
 
 After a drop. The rest of that frame is discarded too (also counted in ``dropped``) until a word with
 ``first`` is written: so Kp receives, of a damaged frame, exactly an unbroken prefix starting at its
@@ -31,7 +32,8 @@ a frame is either delivered from its ``first`` word on or not at all. Kp resynch
 
 Monitors (write domain, one ``monitor`` member of :func:`~hdl.layouts.fifo_monitor_layout`): ``level``
 (the estimate above), ``max_level`` (maximum since the last written ``first`` word, i.e. of the current
-frame), ``max_level_total`` (maximum since reset), ``overflow``, ``dropped``, ``frames`` (``first``
+frame), ``max_level_total`` (maximum since reset), ``overflow``, ``dropped``, ``dropped_frame``
+(cleared by each ``first`` word offered, which counts itself when it is dropped), ``frames`` (``first``
 words offered) and ``written`` (words of the current frame written: the prefix Kp receives). Latency: a word is readable 3-4 read-clock cycles after it is written (Gray-code
 synchroniser); throughput one word per cycle on each side.
 """
@@ -43,7 +45,7 @@ from amaranth.lib import stream, wiring
 from amaranth.lib.wiring import In, Out
 
 from ..cdc import AsyncStream
-from ..layouts import dog_layout, fifo_monitor_layout
+from ..layouts import TOTAL_BITS, dog_layout, fifo_monitor_layout, frame_count_bits
 
 __all__ = ["KpFifo"]
 
@@ -52,12 +54,13 @@ class KpFifo(wiring.Component):
     """One octave's DoG->Kp FIFO of exactly ``depth`` words (see the module docstring).
 
     ``layout``: payload layout (default ``dog_layout(cfg)``); it must have a ``first`` bit.
-    ``count_bits``: width of the saturating ``dropped`` counter. Ports: ``i`` (write domain, always
+    ``count_bits``: width of the saturating ``dropped`` counter (since reset); the per-frame
+    ``dropped_frame`` is :func:`~hdl.layouts.frame_count_bits` wide (a whole frame of ``cfg``). Ports: ``i`` (write domain, always
     ready), ``o`` (read domain), ``monitor`` (write domain, :func:`~hdl.layouts.fifo_monitor_layout`).
     """
 
     def __init__(self, cfg, depth: int, *, w_domain: str = "pixel", r_domain: str = "kp",
-                 layout=None, count_bits: int = 16):
+                 layout=None, count_bits: int = TOTAL_BITS):
         if depth < 1:
             raise ValueError(f"FIFO depth must be >= 1, got {depth}")
         self.depth = depth
@@ -67,7 +70,7 @@ class KpFifo(wiring.Component):
         super().__init__({
             "i": In(stream.Signature(self.layout)),
             "o": Out(stream.Signature(self.layout)),
-            "monitor": Out(fifo_monitor_layout(depth, count_bits)),
+            "monitor": Out(fifo_monitor_layout(depth, count_bits, frame_count_bits(cfg))),
         })
 
     def elaborate(self, platform):
@@ -101,9 +104,11 @@ class KpFifo(wiring.Component):
         with m.If(do_write & first):
             wd += discard.eq(0)
         with m.If(self.i.valid & first):
-            wd += [mon.frames.eq(mon.frames + 1), mon.written.eq(do_write)]
+            wd += [mon.frames.eq(mon.frames + 1), mon.written.eq(do_write), mon.dropped_frame.eq(~do_write)]
         with m.Elif(do_write):
             wd += mon.written.eq(mon.written + 1)
+        with m.Elif(self.i.valid):
+            wd += mon.dropped_frame.eq(mon.dropped_frame + 1)   # at most a frame's words: no wrap
 
         with m.If(do_write & first):
             # The frame starts with what is still queued from the last one plus this word.
