@@ -3,6 +3,7 @@
 processes are removed, a failing build says why, and an interrupted run leaves no process or directory."""
 
 import json
+import re
 import os
 import shutil
 import signal
@@ -194,3 +195,24 @@ def test_manifest_records_the_executable(cache):
     e = the_entry(cache)
     m = json.loads((e / vl.MANIFEST).read_text())
     assert m["bytes"] == (e / "Vtop").stat().st_size and vl.entry_ok(e)
+
+
+def test_build_progress_says_stage_and_time(cache, monkeypatch, capfd):
+    monkeypatch.setenv("SIFTRTL_BUILD_PROGRESS", "lines")
+    monkeypatch.setattr(vl._Progress, "FIRST_S", 0.0)
+    monkeypatch.setattr(vl._Progress, "TICK_S", 0.05)
+    monkeypatch.setattr(vl._Progress, "NOTIFY_S", 0.05)
+    events = []
+    with vl.build_listener(events.append):
+        run(cache)
+    err = capfd.readouterr().err
+    assert re.search(r"verilator: building Vtop \((verilating|C\+\+ compile)\) \d+ s", err), err
+    assert re.search(r"verilator: built Vtop in \d+ s", err), err
+    stages = [e["stage"] for e in events]
+    assert "verilating" in stages and "C++ compile" in stages and events[-1]["done"]
+    assert all(b["elapsed"] >= a["elapsed"] for a, b in zip(events, events[1:]))
+    monkeypatch.setenv("SIFTRTL_BUILD_PROGRESS", "off")
+    (cache / "verilator").joinpath(the_entry(cache).name, "Vtop").unlink()
+    run(cache)
+    assert "verilator:" not in capfd.readouterr().err
+
