@@ -15,7 +15,7 @@ import os
 import cv2
 import numpy as np
 
-__all__ = ["FLANN_TREES", "FLANN_CHECKS", "nearest_two", "match", "match_errors", "correct_matches", "apply_homography",
+__all__ = ["FLANN_TREES", "FLANN_CHECKS", "nearest_two", "match", "distinct", "match_errors", "correct_matches", "apply_homography",
            "read_homography"]
 
 FLANN_KDTREE = 1
@@ -60,6 +60,22 @@ def match(desc_a, desc_b, ratio: float = MATCH_RATIO) -> np.ndarray:
     nn, d1, d2 = nearest_two(desc_a, desc_b)
     i = np.flatnonzero((nn >= 0) & (d1 < ratio * d2))
     return np.c_[i, nn[i]].astype(np.int64).reshape(-1, 2)
+
+
+def distinct(records) -> np.ndarray:
+    """Indices of the records (:data:`golden.features.DESCRIPTOR_DTYPE`, in
+    :func:`golden.features.sort_descriptors` order) to match: one of each set of twins, the records that
+    are equal in everything but ``moves``. Kp emits such twins when two candidates refine to the same
+    point (the same position, offsets, contrast and so the same descriptors), and the hardware describes
+    both; left in, each twin is the other's second-nearest neighbour at distance 0, so Lowe's ratio test
+    would reject both. The first of each set (in canonical order) is kept."""
+    r = np.asarray(records)
+    if len(r) == 0:
+        return np.arange(0)
+    key = r.copy()
+    key["moves"] = 0
+    _, first = np.unique(key.view(np.dtype((np.void, key.dtype.itemsize))), return_index=True)
+    return np.sort(first)
 
 
 def apply_homography(H, pts) -> np.ndarray:

@@ -68,7 +68,7 @@ def _bad_inputs(tmp_path):
         "unknown descriptor parameter": (["evaluate", "--param", "bogus=1"], "unknown descriptor parameter"),
         "evaluate image": (["evaluate", "--images", "nope"], "not an image of the dev set"),
         "evaluate test image": (["evaluate", "--set-name", "test", "--images", "coffee"], "not an image of the test set"),
-        "evaluate ratio": (["evaluate", "--ratio", "1.5"], "--ratio must be in (0, 1]"),
+        "evaluate ratio": (["evaluate", "--ratio", "1.5"], "--ratio: must be a number in (0, 1)"),
         "evaluate unwritable plot": (["evaluate", "--plot", tmp_path / "no" / "e.png"], "does not exist"),
         "unknown preset": (["golden", "--preset", "fast"], "unknown preset"),
         # every subcommand that reads an input file or writes an output
@@ -200,27 +200,28 @@ def test_simulate_descriptors_json(tmp_path, capsys):
     eng = rep["descriptor_engine"]
     assert eng["descriptors"] == len(want) == rep["frames"][0]["descriptors"]
     assert eng["status"]["dropped_full"] == eng["status"]["dropped_late"] == 0
-    assert eng["descriptors_per_s"] == pytest.approx(len(want) * rep["fps"])
+    # one frame: no frame rate measured, so no rate claimed; the sensor's rate is reported beside it
+    assert rep["fps_measured"] is None and eng["descriptors_per_s"] is None
+    assert rep["fps_sensor"] == pytest.approx(30.0)
+    assert rep["frames"][0]["intact"] and rep["frames"][0]["features_undescribed"] == 0
+    assert rep["losses"]["unaccounted"] == [] and rep["losses"]["frames_damaged"] == []
 
 
-def test_match_rtl_equals_matching_golden_int_descriptors(tmp_path):
-    """``match --rtl``: the simulated hardware's descriptors matched; the pairs are exactly those of
-    golden.descriptor_int's descriptors of the same two frames through the same matcher."""
-    from golden import descriptor_int as gd
-    from golden.features import feature_positions
-    from golden.match import match
-    from golden.pipeline import run
-
+def test_match_equals_match_rtl(tmp_path):
+    """``match`` (golden's integer descriptor, the hardware's) and ``match --rtl`` (the simulated
+    hardware's descriptors) on a photograph and its rotation give the same pairs, in the same order:
+    both put the records in canonical order and keep one of each set of twins before FLANN."""
     from .conftest import needs_verilator
     needs_verilator()
     a, b, pa, pb, hp = rotated_pair(tmp_path, 20)
-    out = tmp_path / "m.json"
-    assert main(["match", str(pa), str(pb), "--homography", str(hp), "--rtl", "--json", str(out)]) == 0
-    rep = json.loads(out.read_text())
-    assert {"features_a", "features_b", "matches", "correct", "correct_rate", "pairs"} <= set(rep)
-    recs = [gd.descriptor_records(g.orimag, g.features, DEFAULT) for g in (run(a, DEFAULT), run(b, DEFAULT))]
-    idx = match(recs[0]["desc"], recs[1]["desc"], ratio=rep["ratio"])
-    (xa, ya), (xb, yb) = (feature_positions(r, DEFAULT.kp_frac_bits)[:2] for r in recs)
-    pairs = [[float(xa[i]), float(ya[i]), float(xb[j]), float(yb[j])] for i, j in idx]
-    assert rep["pairs"] == pairs and rep["matches"] > 100 and rep["correct_rate"] > 0.9
-    assert rep["descriptors_a"] == len(recs[0]) and rep["source"] == "rtl (verilator)"
+    reps = []
+    for extra in ([], ["--rtl"]):
+        out = tmp_path / f"m{len(extra)}.json"
+        assert main(["match", str(pa), str(pb), "--homography", str(hp), "--json", str(out), *extra]) == 0
+        reps.append(json.loads(out.read_text()))
+    gold, rtl = reps
+    assert {"features_a", "features_b", "matches", "correct", "correct_rate", "pairs"} <= set(gold)
+    assert rtl["pairs"] == gold["pairs"] and rtl["correct"] == gold["correct"]
+    assert gold["matches"] > 100 and gold["correct_rate"] > 0.9
+    assert rtl["descriptors_a"] == gold["descriptors_a"] and rtl["twins_removed"] == gold["twins_removed"]
+    assert rtl["source"] == "rtl (verilator)" and gold["descriptor"] == "integer (the hardware's)"

@@ -111,6 +111,10 @@ def test_overflow_is_flagged_counted_and_the_next_frame_recovers(tmp_path):
     assert rep["depths"] == [2, 2, 2] and len(rep["frames"]) == 2
     assert any(rep["frames"][0]["overflows"]) and any(rep["dropped"]) and any(rep["overflow"])
     assert max(rep["max_occupancy"]) <= 2 and rep["frames"][0]["camera_overruns"] == 0
+    # per-frame counts (the FIFO's own, cleared at each frame) add up to the totals since reset
+    lost = rep["losses"]["fifo_words"]
+    assert [sum(fr[o] for fr in lost["frames"]) for o in range(3)] == lost["total"] == rep["dropped"]
+    assert rep["losses"]["unaccounted"] == [] and not rep["frames"][0]["intact"]
     assert (tmp_path / "fifo.png").exists()
     run = run_frames(frames, cfg)
     assert run.stop_reason == "done" and run.camera_lost == [0, 0]
@@ -120,6 +124,7 @@ def test_overflow_is_flagged_counted_and_the_next_frame_recovers(tmp_path):
     res = compare(run, gold)
     assert all(r["matches_golden"] for r in res), res
     assert not res[0]["intact"] and 0 < len(run.features[0]) < full[0]
+    assert res[0]["losses"]["fifo_words"][0] == run.fifo_drop[0][0] and run.fps_measured is not None
     assert res[1]["intact"] and len(run.features[1]) == full[1] > 0
 
 

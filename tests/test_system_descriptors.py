@@ -12,7 +12,7 @@ import pytest
 
 from golden.config import DEFAULT
 from sim.io import dense_texture
-from sim.system import compare, golden_frames, run_frames
+from sim.system import compare, golden_frames, intact, run_frames, saturated
 
 from .conftest import PHOTOS, needs_verilator, photo
 
@@ -30,6 +30,9 @@ def _nothing_lost(run):
     assert st["dropped_full"] == st["dropped_late"] == st["overflow"] == st["late"] == 0, st
     assert sum(run.camera_lost) == 0 and not run.camera_overrun
     assert not any(run.fifo_overflow)
+    # every feature has every descriptor, and each counter agrees with the frames' counts
+    assert run.desc_lost == [0] * run.n_frames and saturated(run) == []
+    assert all(intact(run, k) for k in range(run.n_frames))
 
 
 def test_photographs_every_descriptor_exact():

@@ -11,7 +11,8 @@ import time
 from golden.match import MATCH_RATIO
 
 from ..io import SAMPLE, UserError, check_writable, load_frames, load_image, write_json
-from .options import add_config, config_from_args, descriptor_params_from_args, parse_depths
+from .options import (add_config, config_from_args, descriptor_params_from_args, parse_depths, positive_float,
+                      positive_int, ratio)
 
 __all__ = ["add_parsers"]
 
@@ -29,7 +30,7 @@ def _golden_frame(frame, cfg, params):
 
 
 def cmd_golden(args):
-    from ..plots import plot_features
+    from ..plots import check_plot, plot_features
     from ..records import feature_records
 
     cfg = config_from_args(args)
@@ -37,6 +38,8 @@ def cmd_golden(args):
     for out in (args.json, args.plot):
         if out:
             check_writable(out)
+    if args.plot:
+        check_plot(args.plot)
     frame, resized = load_image(path, cfg.width, cfg.height)
     t0 = time.perf_counter()
     fr, idx, angles, desc = _golden_frame(frame, cfg, descriptor_params_from_args(args))
@@ -79,15 +82,19 @@ def cmd_golden(args):
 def cmd_match(args):
     import numpy as np
 
-    from golden.features import feature_positions
-    from golden.match import correct_matches, match, read_homography
+    from golden.features import feature_positions, sort_descriptors
+    from golden.match import correct_matches, distinct, match, read_homography
 
-    from ..plots import plot_matches
+    from ..plots import check_plot, plot_matches
 
     cfg = config_from_args(args)
+    if args.rtl and args.float_descriptor:
+        raise UserError("--float-descriptor is golden's software stage: the hardware (--rtl) computes the integer one")
     for out in (args.json, args.plot):
         if out:
             check_writable(out)
+    if args.plot:
+        check_plot(args.plot)
     H = None
     if args.homography:
         try:
@@ -104,16 +111,32 @@ def cmd_match(args):
         _check_engine(cfg, params)
         run = _run_system(args, cfg, [a, b], descriptors=True, params=params)
         n_feats = [len(run.features[0]), len(run.features[1])]
-        (ra, rb) = run.descriptors[:2]
-        da, db = ra["desc"], rb["desc"]
-        pa_all, pb_all = (feature_positions(r, cfg.kp_frac_bits)[:2] for r in (ra, rb))
-        ia, ib = np.arange(len(ra)), np.arange(len(rb))
-    else:
+        recs = run.descriptors[:2]
+    elif args.float_descriptor:
         fa, ia, _, da = _golden_frame(a, cfg, params)
         fb, ib, _, db = _golden_frame(b, cfg, params)
         n_feats = [len(fa.features), len(fb.features)]
         pa_all = feature_positions(fa.features, cfg.kp_frac_bits)[:2]
         pb_all = feature_positions(fb.features, cfg.kp_frac_bits)[:2]
+    else:
+        # golden's integer descriptor: the records the hardware engine emits, byte for byte
+        from golden.descriptor_int import descriptor_records
+        from golden.pipeline import run as golden_run
+
+        _check_engine(cfg, params)
+        frs = [golden_run(img, cfg) for img in (a, b)]
+        n_feats = [len(fr.features) for fr in frs]
+        recs = [descriptor_records(fr.orimag, fr.features, cfg, params) for fr in frs]
+    twins = [0, 0]
+    if not args.float_descriptor:
+        # canonical order (sort_descriptors), one of each set of twins: the same input in the same order
+        # for FLANN, whether the records came from golden or from the simulated hardware
+        keep = [distinct(r) for r in recs]
+        twins = [len(r) - len(k) for r, k in zip(recs, keep)]
+        ra, rb = (sort_descriptors(r[k]) for r, k in zip(recs, keep))
+        da, db = ra["desc"], rb["desc"]
+        pa_all, pb_all = (feature_positions(r, cfg.kp_frac_bits)[:2] for r in (ra, rb))
+        ia, ib = np.arange(len(ra)), np.arange(len(rb))
     idx = match(da, db, ratio=args.ratio)
     xa, ya = pa_all
     xb, yb = pb_all
@@ -121,7 +144,9 @@ def cmd_match(args):
     report = {"features_a": int(n_feats[0]), "features_b": int(n_feats[1]),
               "descriptors_a": int(len(da)), "descriptors_b": int(len(db)),
               "matches": len(pairs), "correct": None, "correct_rate": None, "pairs": pairs,
-              "ratio": args.ratio, "source": f"rtl ({args.backend})" if args.rtl else "golden"}
+              "ratio": args.ratio, "twins_removed": twins,
+              "descriptor": "float" if args.float_descriptor else "integer (the hardware's)",
+              "source": f"rtl ({args.backend})" if args.rtl else "golden"}
     if args.rtl:
         report["descriptor_engine"] = descriptor_summary(run)
     ok = None
@@ -151,9 +176,18 @@ BACKEND_NAMES = ("verilator", "pysim")
 def _sim_setup(args, cfg):
     if args.backend not in BACKEND_NAMES:
         raise UserError(f"unknown backend {args.backend!r} (choose from {', '.join(BACKEND_NAMES)})")
-    for out in (args.json, getattr(args, "vcd", None), args.plot):
+    for out in (args.json, args.plot):
         if out:
             check_writable(out)
+    if getattr(args, "vcd_cycles", None) is not None and not args.vcd:
+        raise UserError("--vcd-cycles needs --vcd")
+    if getattr(args, "vcd", None):
+        from ..backends.vcd import VcdPath, check_vcd_path, parse_vcd_cycles
+        args.vcd = VcdPath(args.vcd, parse_vcd_cycles(args.vcd_cycles))
+        check_vcd_path(args.vcd)
+    if args.plot:
+        from ..plots import check_plot
+        check_plot(args.plot)
     frames, notes = load_frames(args.inputs or [str(SAMPLE)], cfg.width, cfg.height, args.frames)
     for nt in notes:
         if nt["resized"]:
@@ -183,12 +217,43 @@ def _run_system(args, cfg, frames, descriptors=False, params=None):
     return run
 
 
+def _fps_text(run) -> str:
+    fm = run.fps_measured
+    return (f"{fm:.2f} frames/s measured" if fm is not None else "frame rate not measured (one frame)") \
+        + f", sensor {run.fps_sensor:.2f}"
+
+
 def _clock_line(cfg, run) -> str:
     hb, vb = cfg.blanking
     lost = sum(run.camera_lost)
     return (f"camera {cfg.width}x{cfg.height} + {hb} x {vb} blanking at {cfg.pixel_clock_hz / 1e6:.3f} MHz: "
-            f"{run.fps:.2f} frames/s, {lost} camera pixel(s) lost; Kp {cfg.kp_hz / 1e6:g} MHz, "
+            f"{_fps_text(run)}, {lost} camera pixel(s) lost; Kp {cfg.kp_hz / 1e6:g} MHz, "
             f"OriMag {cfg.orimag_hz / 1e6:g} MHz")
+
+
+def _preflight(cfg, gold=None) -> str | None:
+    """The pre-flight verdict (:mod:`sim.system.preflight`), printed before the run; None when the
+    budgets hold."""
+    from ..system import preflight, suggestion
+
+    stats = [g.kp_stats for g in gold] if gold else None
+    why = preflight(cfg, stats)
+    if not why:
+        return None
+    msg = "pre-flight: the clocks cannot keep up with the sensor: " + "; ".join(why) + f"; {suggestion(cfg, stats)}"
+    print(msg, file=sys.stderr)
+    return msg
+
+
+def _loss_text(loss: dict) -> str:
+    parts = []
+    if loss["camera_pixels"]:
+        parts.append(f"{loss['camera_pixels']} camera pixels")
+    if any(loss["fifo_words"]):
+        parts.append(f"FIFO words {loss['fifo_words']}")
+    if loss.get("features_undescribed"):
+        parts.append(f"{loss['features_undescribed']} features undescribed")
+    return ", ".join(parts)
 
 
 def _check_engine(cfg, params):
@@ -203,14 +268,23 @@ def hardware_descriptors(recs: list, feats, desc) -> None:
     """Put the engine's records ``desc`` (DESCRIPTOR_DTYPE) into the feature records ``recs`` (of
     ``feats``): ``"orientation"`` (degrees) and ``"theta"`` (16-bit binary angle) of the dominant
     orientation and its ``"descriptor"`` (128 ints); ``"extra_orientations"`` / ``"extra_descriptors"``
-    for the further peaks (``desc["rank"]`` 0 is the dominant one; ``desc`` is sorted by feature and rank)."""
+    for the further peaks (``desc["rank"]`` 0 is the dominant one; ``desc`` is sorted by feature and rank).
+    A feature Kp emitted twice (the same fields) is two records, and each gets its own instance's
+    descriptors: the ``j``-th record of a given rank goes to the ``j``-th feature with those fields."""
+    from collections import Counter, defaultdict
+
     from ..system import FEATURE_FIELDS
-    where = {tuple(int(f[k]) for k in FEATURE_FIELDS): i for i, f in enumerate(feats)}
+    where = defaultdict(list)
+    for i, f in enumerate(feats):
+        where[tuple(int(f[k]) for k in FEATURE_FIELDS)].append(i)
+    taken = Counter()
     for d in desc:
-        i = where.get(tuple(int(d[k]) for k in FEATURE_FIELDS))
-        if i is None:
+        key = tuple(int(d[k]) for k in FEATURE_FIELDS)
+        j = taken[(key, int(d["rank"]))]
+        taken[(key, int(d["rank"]))] += 1
+        if j >= len(where.get(key, ())):
             continue
-        r = recs[i]
+        r = recs[where[key][j]]
         deg = round(float(d["theta"]) * 360.0 / 65536.0, 3)
         if d["rank"] == 0:
             r["orientation"], r["theta"], r["descriptor"] = deg, int(d["theta"]), d["desc"].tolist()
@@ -224,38 +298,44 @@ def descriptor_summary(run) -> dict:
     frame rate the run measured."""
     st = run.desc_status
     n = sum(len(d) for d in run.descriptors)
+    fps = run.fps_measured
     return {"descriptors": n, "per_frame": [int(len(d)) for d in run.descriptors], "status": st,
-            "cycles": run.desc_cycles,
-            "descriptors_per_s": n / run.n_frames * run.fps if run.n_frames else 0.0,
+            "cycles": run.desc_cycles, "features_undescribed": [int(v) for v in run.desc_lost],
+            "descriptors_per_s": n / run.n_frames * fps if run.n_frames and fps else None,
             "nios_ii_descriptors_per_s": 1.0 / 11.7e-3}
 
 
 def descriptor_line(run) -> str:
     s = descriptor_summary(run)
     st = s["status"]
-    return (f"descriptor engine: {s['descriptors']} descriptors ({s['descriptors_per_s']:,.0f} per second at "
-            f"{run.fps:.2f} frames/s; the paper's NIOS II: {s['nios_ii_descriptors_per_s']:.0f}), "
+    rate = (f"{s['descriptors_per_s']:,.0f} per second at {run.fps_measured:.2f} frames/s"
+            if s["descriptors_per_s"] is not None else "rate not measured (one frame)")
+    return (f"descriptor engine: {s['descriptors']} descriptors ({rate}; the paper's NIOS II: "
+            f"{s['nios_ii_descriptors_per_s']:.0f}), "
             f"{s['cycles']['work_per_descriptor']:.0f} cycles per descriptor at "
             f"{run.cfg.orimag_hz / 1e6:g} MHz, features dropped: {st['dropped_full']} (queue full) + "
-            f"{st['dropped_late']} (late)")
+            f"{st['dropped_late']} (late), features left without descriptors per frame {s['features_undescribed']}")
 
 
 def cmd_simulate(args):
     from tqdm import tqdm
 
     from golden.descriptor import descriptors
+    from golden.pipeline import run as golden_run
 
     from ..plots import plot_features
     from ..records import feature_records
-    from ..system import compare, frame_report, golden_frames
+    from ..system import compare, frame_report, golden_frames, run_losses
 
     cfg = config_from_args(args)
     params = descriptor_params_from_args(args)
     frames, notes = _sim_setup(args, cfg)
     if args.descriptors:
         _check_engine(cfg, params)
+    gold = [golden_run(f, cfg) for f in frames] if args.check else None
+    pre = _preflight(cfg, gold)
     run = _run_system(args, cfg, frames, descriptors=args.descriptors, params=params)
-    checks = compare(run, golden_frames(frames, cfg, run)) if args.check else [None] * len(frames)
+    checks = compare(run, golden_frames(frames, cfg, run, base=gold)) if args.check else [None] * len(frames)
     out_frames, first_recs = [], None
     for k in tqdm(range(len(frames)), desc="descriptors", unit="frame", leave=False):
         feats = run.features[k]
@@ -267,30 +347,54 @@ def cmd_simulate(args):
         out_frames.append(frame_report(run, k, recs, checks[k]))
         if args.descriptors:
             out_frames[-1]["descriptors"] = int(len(run.descriptors[k]))
-    fps = run.fps
+    losses = run_losses(run)
     for k, fr in enumerate(out_frames):
-        status = "" if checks[k] is None else (
-            (" matches golden" if checks[k]["intact"] else " damaged, matches golden's prefix")
-            if checks[k]["matches_golden"] else f" DIFFERS from golden ({checks[k]['detail']})")
+        lost = _loss_text(checks[k]["losses"] if checks[k] else {
+            "camera_pixels": fr["camera_overruns"], "fifo_words": fr["fifo_overflows"],
+            "features_undescribed": fr.get("features_undescribed", 0)})
+        state = "intact" if fr["intact"] else f"DAMAGED (lost {lost})"
+        if checks[k] is not None:
+            state += (", matches golden" if fr["intact"] else ", what arrived matches golden") \
+                if checks[k]["matches_golden"] else f", DIFFERS from golden ({checks[k]['detail']})"
         print(f"frame {k}: {len(fr['features'])} features, FIFO max {fr['fifo_max_occupancy']}, "
-              f"dropped {fr['fifo_overflows']}, camera pixels lost {fr['camera_overruns']}{status}")
+              f"dropped {fr['fifo_overflows']}, camera pixels lost {fr['camera_overruns']}: {state}")
     print(f"{args.backend}: {sum(run.cycles.values())} cycles {run.cycles} in {run.sim_s:.2f} s "
           f"({run.cycles_per_s:,.0f} cycles/s); {_clock_line(cfg, run)}")
     if args.descriptors:
         print(descriptor_line(run))
+    for u in losses["unaccounted"]:
+        print(f"siftrtl: warning: loss counter {u}", file=sys.stderr)
     report = {"inputs": notes, "width": cfg.width, "height": cfg.height, "backend": args.backend,
               "frames": out_frames, "wall_s": run.wall_s, "sim_s": run.sim_s, "build_s": run.build_s,
               "sim_cycles_per_s": run.cycles_per_s, "cycles": run.cycles, "clocks_hz": cfg.clocks,
-              "fps": fps, "camera_overrun": run.camera_overrun, "kp_cycles": run.kp_status,
-              "config": cfg.summary()}
+              "fps": run.fps_measured, "fps_measured": run.fps_measured, "fps_sensor": run.fps_sensor,
+              "camera_overrun": run.camera_overrun, "losses": losses, "preflight": pre,
+              "kp_cycles": run.kp_status, "config": cfg.summary()}
     if args.descriptors:
         report["descriptor_engine"] = descriptor_summary(run)
     if args.json:
         write_json(args.json, report)
     if args.plot:
         plot_features(args.plot, frames[0], first_recs, title=f"frame 0: {len(first_recs)} features ({args.backend})")
-    if args.check and not all(c["matches_golden"] for c in checks):
+    return _check_status(args, checks, losses, pre)
+
+
+def _check_status(args, checks, losses, pre) -> int:
+    """``--check``'s exit status: 1 when a frame differs from golden, or when one is damaged (unless
+    ``--allow-loss``) or a loss counter does not add up; the last line says why."""
+    if not args.check:
+        return 0
+    if not all(c["matches_golden"] for c in checks):
         print("siftrtl: RTL differs from the golden model", file=sys.stderr)
+        return 1
+    damaged = losses["frames_damaged"]
+    if losses["unaccounted"]:
+        print(f"siftrtl: loss counters do not add up: {'; '.join(losses['unaccounted'])}", file=sys.stderr)
+        return 1
+    if damaged and not args.allow_loss:
+        hint = f" ({pre.split(': ', 1)[1]})" if pre else ""
+        print(f"siftrtl: {len(damaged)} of {len(checks)} frame(s) damaged (frames {damaged}); what arrived matches "
+              f"golden, but the design lost data{hint}; --allow-loss accepts that", file=sys.stderr)
         return 1
     return 0
 
@@ -298,22 +402,32 @@ def cmd_simulate(args):
 def cmd_fifo(args):
     from ..experiments.tables import PAPER
     from ..plots import plot_fifo
+    from ..system import intact, run_losses
 
     probe = config_from_args(args)
     depths = parse_depths(args.depths, probe.octaves) if args.depths else probe.fifo_depths
     cfg = config_from_args(args, fifo_depths=depths)
     frames, notes = _sim_setup(args, cfg)
+    pre = _preflight(cfg)
     run = _run_system(args, cfg, frames)
+    losses = run_losses(run)
     overall = [max(fr[o] for fr in run.fifo_max) for o in range(cfg.octaves)]
     for k in range(len(frames)):
-        print(f"frame {k}: max occupancy {run.fifo_max[k]}, overflows {run.fifo_drop[k]}")
+        print(f"frame {k}: max occupancy {run.fifo_max[k]}, overflows {run.fifo_drop[k]}, camera pixels lost "
+              f"{run.camera_lost[k]}{'' if intact(run, k) else ' (damaged)'}")
     print(f"depths {list(depths)}: max occupancy {overall} over {len(frames)} frame(s) "
-          f"(paper, 5 frames: {' / '.join(map(str, PAPER['fifo_max_occupancy']))}); overflow flags {run.fifo_overflow}, dropped {run.fifo_dropped}")
+          f"(paper, 5 frames: {' / '.join(map(str, PAPER['fifo_max_occupancy']))}); overflow flags "
+          f"{run.fifo_overflow}, dropped {run.fifo_dropped} (frames add up to "
+          f"{[sum(fr[o] for fr in run.fifo_drop) for o in range(cfg.octaves)]})")
     print(_clock_line(cfg, run))
+    for u in losses["unaccounted"]:
+        print(f"siftrtl: warning: loss counter {u}", file=sys.stderr)
     report = {"inputs": notes, "depths": list(depths),
               "frames": [{"max_occupancy": run.fifo_max[k], "overflows": run.fifo_drop[k],
-                          "camera_overruns": run.camera_lost[k]} for k in range(len(frames))],
-              "clocks_hz": cfg.clocks, "fps": run.fps,
+                          "camera_overruns": run.camera_lost[k], "intact": intact(run, k)}
+                         for k in range(len(frames))],
+              "clocks_hz": cfg.clocks, "fps": run.fps_measured, "fps_measured": run.fps_measured,
+              "fps_sensor": run.fps_sensor, "losses": losses, "preflight": pre,
               "max_occupancy": overall, "max_occupancy_since_reset": run.fifo_max_total,
               "overflow": run.fifo_overflow, "dropped": run.fifo_dropped, "backend": args.backend,
               "paper_max_occupancy": PAPER["fifo_max_occupancy"]}
@@ -327,13 +441,14 @@ def cmd_fifo(args):
 # ---------------------------------------------------------------- bench
 def cmd_bench(args):
     cfg = config_from_args(args)
+    if args.json:
+        check_writable(args.json)
     if args.what == "golden":
-        from ..experiments.evaluate import bench_golden
+        from ..experiments.evaluate import bench_golden, format_bench_golden
 
         frame, _ = load_image(args.image or str(SAMPLE), cfg.width, cfg.height)
         r = bench_golden(frame, cfg, repeats=args.repeats)
-        for k, v in r.items():
-            print(f"{k}: {v:.4g}" if isinstance(v, float) else f"{k}: {v}")
+        print(format_bench_golden(r))
         if args.json:
             write_json(args.json, r)
         return 0
@@ -378,6 +493,9 @@ def cmd_evaluate(args):
     for out in (args.json, args.plot):
         if out:
             check_writable(out)
+    if args.plot:
+        from ..plots import check_plot
+        check_plot(args.plot)
     known = DEV_IMAGES if args.set_name == "dev" else tuple(TEST_IMAGES) + ("motorcycle",)
     images = list(args.images) if args.images else (list(known[:2]) if args.quick else None)
     for name in images or ():
@@ -386,10 +504,7 @@ def cmd_evaluate(args):
     transforms = None
     if args.quick:
         transforms = ["rot30", "scale0.8"] if args.set_name == "dev" else ["rot25", "persp", "lowlight"]
-    ratios = tuple(args.ratio) if args.ratio else RATIOS
-    for r in ratios:
-        if not 0.0 < r <= 1.0:
-            raise UserError(f"--ratio must be in (0, 1], got {r:g}")
+    ratios = tuple(args.ratio) if args.ratio else RATIOS       # each checked by options.ratio
     try:
         res = evaluate(args.set_name, images=images, transforms=transforms, cfg=cfg, params=params, ratios=ratios,
                        per_octave=args.per_octave)
@@ -427,14 +542,18 @@ def add_parsers(sub) -> None:
     m.add_argument("image_b")
     m.add_argument("--homography", metavar="FILE",
                    help="3x3 matrix (numpy.savetxt text) mapping A's pixels to B's: counts correct matches")
-    m.add_argument("--ratio", type=float, default=MATCH_RATIO,
-                   help=f"Lowe's ratio test threshold (default {MATCH_RATIO})")
-    m.add_argument("--tol", type=float, default=3.0, help="pixels within which a match is correct (default 3)")
+    m.add_argument("--ratio", type=ratio, default=MATCH_RATIO,
+                   help=f"Lowe's ratio test threshold, in (0, 1) (default {MATCH_RATIO})")
+    m.add_argument("--tol", type=positive_float, default=3.0,
+                   help="pixels (> 0) within which a match is correct (default 3)")
     m.add_argument("--json", metavar="OUT")
     m.add_argument("--plot", metavar="OUT.png", help="A and B side by side with the matches (Fig. 11)")
     m.add_argument("--rtl", action="store_true",
                    help="match the simulated hardware's features and on-chip descriptors instead of golden's")
     m.add_argument("--backend", default="verilator", help="with --rtl: verilator (default) or pysim")
+    m.add_argument("--float-descriptor", action="store_true",
+                   help="golden's float descriptor (the paper's software stage) instead of the integer one the "
+                        "hardware computes (the default, so that match and match --rtl agree exactly)")
     add_config(m)
     m.set_defaults(func=cmd_match)
 
@@ -444,14 +563,20 @@ def add_parsers(sub) -> None:
         sp.add_argument("inputs", nargs="*", metavar="IMAGE_OR_VIDEO",
                         help="images and/or videos (default: the bundled sample photograph)")
         sp.add_argument("--backend", default="verilator", help="verilator (default) or pysim")
-        sp.add_argument("--frames", type=int, help="use at most N frames")
+        sp.add_argument("--frames", type=positive_int, help="use at most N frames (N >= 1)")
         sp.add_argument("--json", metavar="OUT")
         sp.add_argument("--plot", metavar="OUT.png",
                         help="simulate: features on the first frame; fifo: FIFO levels over time")
         if name == "simulate":
             sp.add_argument("--check", action="store_true",
-                            help="compare every frame with the golden model; exit 1 on any difference")
+                            help="compare every frame with the golden model; exit 1 on any difference, and on "
+                                 "any frame that lost data (camera pixels, FIFO words, descriptors)")
+            sp.add_argument("--allow-loss", action="store_true",
+                            help="with --check: a damaged frame whose surviving part matches golden passes")
             sp.add_argument("--vcd", metavar="OUT.vcd", help="write a waveform")
+            sp.add_argument("--vcd-cycles", metavar="N|START:END",
+                            help="with --vcd: only the first N cycles (or cycles START to END) of the fastest "
+                                 "clock; needed when the whole waveform would pass 1 GB")
             sp.add_argument("--descriptors", action="store_true",
                             help="with the on-chip descriptor engine: each feature gets the hardware's "
                                  "orientation and 128-byte descriptor (--check compares them with golden)")
@@ -465,8 +590,8 @@ def add_parsers(sub) -> None:
     b.add_argument("what", choices=["golden", "sim"],
                    help="golden: golden frame time vs OpenCV SIFT; sim: Verilator vs pysim on the whole design")
     b.add_argument("image", nargs="?")
-    b.add_argument("--repeats", type=int, default=5)
-    b.add_argument("--pysim-cycles", type=int, default=20000,
+    b.add_argument("--repeats", type=positive_int, default=5, help="golden: timed runs (>= 1; default 5)")
+    b.add_argument("--pysim-cycles", type=positive_int, default=20000,
                    help="sim: cycles (per domain, at most) of the capped pysim run (default 20000)")
     b.add_argument("--json", metavar="OUT")
     add_config(b)
@@ -479,8 +604,8 @@ def add_parsers(sub) -> None:
                         "(README 'Accuracy'); never tune on it")
     e.add_argument("--quick", action="store_true", help="two images and two or three transforms of the set")
     e.add_argument("--images", nargs="+", metavar="NAME", help="only the pairs of these images of the set")
-    e.add_argument("--ratio", type=float, action="append", metavar="R",
-                   help="ratio test threshold (repeatable; default 0.6, 0.7 and 0.8)")
+    e.add_argument("--ratio", type=ratio, action="append", metavar="R",
+                   help="ratio test threshold, in (0, 1) (repeatable; default 0.6, 0.7 and 0.8)")
     e.add_argument("--per-octave", action="store_true", help="also count per octave of A's features (JSON)")
     e.add_argument("--json", metavar="OUT")
     e.add_argument("--plot", metavar="OUT.png", help="rates and correct matches per ratio, golden beside OpenCV")

@@ -12,11 +12,13 @@ import pathlib
 import sys
 
 from synth.estimate import TABLE_BLOCKS, estimate, format_table
+from synth.files import atomic_dir
 from synth.platform import DEFAULT_DEVICE, check_dir, device, plan
+from synth.progress import BlockProgress
 from synth.verilog import BLOCKS, BlockUnavailable, block_exists, emit, lint
 
 from ..io import UserError, check_writable, write_json
-from .options import add_config, config_from_args
+from .options import add_config, config_from_args, positive_float
 
 __all__ = ["add_parsers", "cmd_verilog", "cmd_synth"]
 
@@ -52,7 +54,7 @@ def add_parsers(subparsers) -> None:
     s.add_argument("--fmax", action="store_true",
                    help="add an Fmax proxy per clock from nextpnr-ecp5 (ECP5 85k; not a Stratix II figure); "
                         "implies --estimate")
-    s.add_argument("--fmax-timeout", type=float, default=1800, metavar="S",
+    s.add_argument("--fmax-timeout", type=positive_float, default=1800, metavar="S",
                    help="seconds of nextpnr per block before its post-placement estimate is reported "
                         "instead (default 1800)")
     s.add_argument("--no-plan", action="store_true", help="only the estimate, no Quartus plan")
@@ -84,30 +86,33 @@ def cmd_synth(args) -> int:
     cfg = config_from_args(args)
     dev = device(args.device)                     # unknown part: one line, before any work
     block_exists(args.block)                      # unknown / missing block: likewise, before the directory
-    out = check_dir(args.out)                    # unwritable directory: one line, before any work
     want_est = args.estimate or args.fmax
-    if want_est:
-        check_writable(out / "estimate.json")
-    if not args.no_plan:
-        try:
-            p = plan(cfg, out, block=args.block, part=dev.part)
-        except BlockUnavailable as e:
-            raise UserError(f"{e}; choose another with --block") from None
-        print(f"{dev.part} plan of {args.block} in {out}: "
-              + ", ".join(pathlib.Path(f).name for f in p["files"]))
-        print(f"  run: cd {out} && sh build_{p['name']}.sh   (needs Quartus II with Stratix II support)"
-              + ("; block ports are VIRTUAL_PINs" if p["virtual_pins"] else ""))
-    elif not want_est:
+    if args.no_plan and not want_est:
         raise UserError("--no-plan without --estimate/--fmax leaves nothing to do")
+    if want_est and args.fmax_timeout <= 0:
+        raise UserError(f"--fmax-timeout must be > 0, got {args.fmax_timeout}")
+    out = check_dir(args.out)                     # unwritable directory: one line, before any work
+    # Built in a temporary directory renamed into place at the end: a failure leaves no empty or
+    # half-filled DIR (an existing DIR gets the new files only then).
+    with atomic_dir(out) as tmp:
+        if not args.no_plan:
+            try:
+                p = plan(cfg, tmp, block=args.block, part=dev.part)
+            except BlockUnavailable as e:
+                raise UserError(f"{e}; choose another with --block") from None
+            print(f"{dev.part} plan of {args.block} in {out}: "
+                  + ", ".join(pathlib.Path(f).name for f in p["files"]))
+            print(f"  run: cd {out} && sh build_{p['name']}.sh   (needs Quartus II with Stratix II support)"
+                  + ("; block ports are VIRTUAL_PINs" if p["virtual_pins"] else ""))
+        if want_est:
+            blocks = [*TABLE_BLOCKS, "top"] if args.block == "top" else [args.block]
+            with BlockProgress(blocks, desc="estimate", disable=getattr(args, "quiet", False)) as progress:
+                est = estimate(cfg, blocks, part=dev.part, fmax=args.fmax, fmax_timeout=args.fmax_timeout,
+                               progress=progress)
+            print(format_table(est))
+            if not est["blocks"]:
+                raise UserError("no block could be estimated: " + "; ".join(est["skipped"].values()))
+            write_json(tmp / "estimate.json", est)
     if want_est:
-        blocks = [*TABLE_BLOCKS, "top"] if args.block == "top" else [args.block]
-        if args.fmax_timeout <= 0:
-            raise UserError(f"--fmax-timeout must be > 0, got {args.fmax_timeout}")
-        est = estimate(cfg, blocks, part=dev.part, fmax=args.fmax, fmax_timeout=args.fmax_timeout,
-                       progress=lambda b: print(f"  synthesising {b} ...", file=sys.stderr, flush=True))
-        print(format_table(est))
-        write_json(out / "estimate.json", est)
         print(f"  wrote {out / 'estimate.json'}")
-        if not est["blocks"]:
-            raise UserError("no block could be estimated: " + "; ".join(est["skipped"].values()))
     return 0

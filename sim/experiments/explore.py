@@ -69,6 +69,7 @@ import pickle
 import re
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
@@ -76,7 +77,7 @@ import numpy as np
 from golden.config import DEFAULT, PRESETS, ConfigError, SiftConfig
 from golden.match import MATCH_RATIO
 
-from ..io import DATA, PHOTOS, UserError, check_writable, jsonable
+from ..io import DATA, PHOTOS, RATIO_RANGE, UserError, check_ratio, check_writable, jsonable
 
 __all__ = ["MEASUREMENTS", "VERSIONS", "SPACES", "Space", "Point", "space_names", "read_space", "parse_space",
            "load_space", "explore", "pareto_front", "fps_at_clocks", "clocks_needed", "throughput",
@@ -478,9 +479,13 @@ def parse_space(doc: dict, origin: str = "SPACE", *, sets: dict | None = None, m
     acc_images = _str_list(f"{pre} [accuracy] images", acc.get("images", list(PHOTOS)), bundled_names)
     acc_tr = _str_list(f"{pre} [accuracy] transforms", acc.get("transforms", list(TRANSFORMS)), list(TRANSFORMS))
     ratios = acc.get("ratios", [MATCH_RATIO, 0.8])
-    if (not isinstance(ratios, list) or not ratios
-            or not all(isinstance(r, (int, float)) and not isinstance(r, bool) and 0 < r <= 1 for r in ratios)):
-        raise UserError(f"{pre} [accuracy] ratios: a list of numbers in (0, 1], got {ratios!r}")
+    try:
+        if not isinstance(ratios, list) or not ratios:
+            raise ValueError
+        for r in ratios:
+            check_ratio(r)
+    except ValueError:
+        raise UserError(f"{pre} [accuracy] ratios: a list of numbers {RATIO_RANGE}, got {ratios!r}") from None
     tol = acc.get("tol", 3.0)
     if not isinstance(tol, (int, float)) or isinstance(tol, bool) or tol <= 0:
         raise UserError(f"{pre} [accuracy] tol must be a number > 0, got {tol!r}")
@@ -681,7 +686,8 @@ def cycles_task(cfg, frames, names, code, after=None):
     _check_code("cycles", code)
     _fault()
     t0 = time.perf_counter()
-    run = run_verilator(frames, cfg)
+    with _forward_builds():
+        run = run_verilator(frames, cfg)
     overruns = run.camera_lost
     res = {"names": list(names), "n": len(frames), "fifo_max": run.fifo_max, "fifo_drop": run.fifo_drop,
            "fifo_max_total": run.fifo_max_total, "fifo_overflow": run.fifo_overflow,
@@ -689,6 +695,85 @@ def cycles_task(cfg, frames, names, code, after=None):
            "cycles": {k: int(v) for k, v in run.cycles.items()}, "frame_cycles": float(run.frame_cycles),
            "camera_overruns": None if overruns is None else [int(v) for v in overruns]}
     return res, {"wall_s": time.perf_counter() - t0, "sim_s": run.sim_s, "build_s": run.build_s}
+
+
+BUILD_TOPIC = "siftrtl-build"
+
+
+@contextlib.contextmanager
+def _forward_builds():
+    """In a Dask worker: send the progress of Verilator builds to the client (see :class:`_BuildStatus`)
+    instead of the worker's stderr, which the client's progress bar shares."""
+    from ..backends.verilator import build_listener
+
+    try:
+        from distributed import get_worker
+        worker = get_worker()
+    except (ImportError, ValueError):
+        worker = None
+    if worker is None:
+        yield
+        return
+    os.environ.setdefault("SIFTRTL_BUILD_PROGRESS", "off")
+
+    def send(ev):
+        worker.log_event(BUILD_TOPIC, {**ev, "worker": worker.address})
+
+    with build_listener(send):
+        yield
+
+
+class _BuildStatus:
+    """The client's view of the workers' Verilator builds: the bar's postfix says which stage the
+    longest one is in and for how long (a full design takes minutes), refreshed every second."""
+
+    def __init__(self, client, bar):
+        self.client, self.bar, self.builds = client, bar, {}
+        self.lock = threading.Lock()
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._tick, daemon=True, name="siftrtl-explore-builds")
+
+    def _event(self, event):
+        _, ev = event
+        with self.lock:
+            k = (ev.get("worker"), ev.get("what"))
+            if ev.get("done"):
+                self.builds.pop(k, None)
+            else:
+                self.builds[k] = (ev.get("stage"), time.monotonic() - float(ev.get("elapsed", 0.0)))
+
+    def text(self) -> str:
+        with self.lock:
+            if not self.builds:
+                return ""
+            (w, what), (stage, t0) = min(self.builds.items(), key=lambda kv: kv[1][1])
+            more = len(self.builds) - 1
+        return (f"verilator: building {what} ({stage}) {time.monotonic() - t0:.0f} s"
+                + (f", {more} more build(s)" if more else ""))
+
+    def _tick(self):
+        shown = ""
+        while not self.stop.wait(1.0):
+            t = self.text()
+            if t or shown:
+                self.bar.set_postfix_str(t)
+                shown = t
+
+    def __enter__(self):
+        try:
+            self.client.subscribe_topic(BUILD_TOPIC, self._event)
+        except Exception:            # noqa: BLE001 - only informative
+            return self
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.stop.set()
+        if self.thread.is_alive():
+            self.thread.join()
+        with contextlib.suppress(Exception):
+            self.client.unsubscribe_topic(BUILD_TOPIC)
+        return False
 
 
 def design_task(cfg, block, code):
@@ -974,15 +1059,45 @@ def read_results(path: pathlib.Path) -> tuple[dict, bool]:
     for i, ln in enumerate(lines):
         try:
             obj = json.loads(ln)
-            key = obj["key"]
-        except (ValueError, KeyError, TypeError):
+        except ValueError:
             if i == len(lines) - 1:
                 clean = False
                 continue
-            raise UserError(f"{path}: line {i + 1} is not a results line; move the file away to start afresh") \
-                from None
-        out[key] = ln
+            obj = None
+        bad = _results_line_problem(obj)
+        if bad:
+            raise UserError(f"{path}: line {i + 1} is not a results line ({bad}); move the file away to start "
+                            f"afresh") from None
+        out[obj["key"]] = ln
     return out, clean
+
+
+#: The sections of a results line the loader and the front read, and the keys each must have
+#: (numbers; ``accuracy`` maps ratios to these).
+_RESULT_SECTIONS = {"accuracy": (), "area": ("aluts", "ram_bits"), "cycles": (), "throughput": ()}
+
+
+def _results_line_problem(obj) -> str | None:
+    """What is wrong with one parsed results.jsonl line (None: usable)."""
+    if not isinstance(obj, dict):
+        return "not a JSON object"
+    key = obj.get("key")
+    if not (isinstance(key, str) and re.fullmatch(r"[0-9a-f]{64}", key)):
+        return f"'key' must be a sha256 hex string, got {key!r}"[:200]
+    if not isinstance(obj.get("label", ""), str):
+        return "'label' must be a string"
+    for name, numbers in _RESULT_SECTIONS.items():
+        if name not in obj:
+            continue
+        sec = obj[name]
+        if not isinstance(sec, dict):
+            return f"'{name}' must be an object"
+        for k in numbers:
+            if isinstance(sec.get(k), bool) or not isinstance(sec.get(k), (int, float)):
+                return f"'{name}.{k}' must be a number"
+        if name == "accuracy" and not all(isinstance(v, dict) for v in sec.values()):
+            return "'accuracy' must map ratios to objects"
+    return None
 
 
 def _write_lines(path: pathlib.Path, lines) -> None:
@@ -1027,8 +1142,11 @@ def explore(space: Space, out, cluster=None, progress: bool = True) -> dict:
                        unit="point", disable=not progress, dynamic_ncols=True)
             with open(results_path, "a", encoding="utf-8") as fout:
                 workers = _workers(client)
-                n_tasks, failed = _run(client, todo, existing, fout, bar, timings)
-            bar.close()
+                try:
+                    with _BuildStatus(client, bar):
+                        n_tasks, failed = _run(client, todo, existing, fout, bar, timings)
+                finally:
+                    bar.close()
     wall = time.perf_counter() - t0
     # canonical final file: every line (this SPACE's and any other's already there), sorted by key
     lines, _ = read_results(results_path)
@@ -1235,6 +1353,8 @@ def write_front(out: pathlib.Path, space: Space, rows: list) -> list[str]:
         written.append("pareto.png")
     md += [f"## All points (by {obj}, best first)" if has_acc else "## All points", "",
            _front_table([rows[i] for i in order], cols), ""]
-    (out / "pareto.md").write_text("\n".join(md))
+    from ..io import atomic_output
+    with atomic_output(out / "pareto.md") as tmp:
+        pathlib.Path(tmp).write_text("\n".join(md))
     written.append("pareto.md")
     return written

@@ -29,7 +29,8 @@ from golden.features import FEATURE_DTYPE
 
 from .camera import START_EDGE, camera_times
 
-__all__ = ["SystemRun", "stimulus", "run_frames", "compare", "golden_frames", "frame_report", "FEATURE_FIELDS"]
+__all__ = ["SystemRun", "stimulus", "run_frames", "compare", "golden_frames", "frame_report", "FEATURE_FIELDS",
+           "intact", "delivered_whole", "frame_losses", "saturated", "undescribed", "run_losses", "instance_ranks"]
 
 FEATURE_FIELDS = ("octave", "scale", "x", "y", "off_x", "off_y", "off_s", "contrast", "moves")
 #: Edges of its domain that every sink waits with nothing to do, after the camera finished and no domain
@@ -47,12 +48,13 @@ class SystemRun:
     orimag_count: list        # per frame: per octave, OriMag results received (w*h when intact)
     camera_lost: list         # per frame: camera pixels lost (refused or discarded after a refusal)
     camera_overrun: bool      # sticky flag at the end of the run
+    camera_lost_total: int    # the camera's own count since reset (saturating at 2**TOTAL_BITS - 1)
     kp_words: list            # per frame: per octave, DoG words that reached Kp
     fifo_max: list            # per frame: [max occupancy per octave]
     fifo_drop: list           # per frame: [words dropped per octave]
     fifo_max_total: list      # [per octave] since reset
     fifo_overflow: list       # [per octave] sticky flag at the end
-    fifo_dropped: list        # [per octave] words dropped in the whole run
+    fifo_dropped: list        # [per octave] words dropped in the whole run (the FIFO's count since reset)
     fifo_trace: dict          # {"t_s": times, "level": (octaves, n) array} sampled levels
     cycles: dict              # {domain: rising edges simulated}
     kp_status: dict           # Kp cycle accounting at the end of the run (summed over the cores)
@@ -66,12 +68,27 @@ class SystemRun:
     desc_status: dict | None = None   # the engine's monitors at the end of the run
     desc_cycles: dict | None = None   # orimag-domain cycles per descriptor (min / mean / max), measured
     params: object = None              # the descriptor parameters of the engine
+    #: with ``descriptors=True``: per frame, the features Kp emitted that did not get every descriptor
+    #: (dropped by the engine: queue full, or late, possibly after their first orientation's descriptor)
+    desc_lost: list | None = None
+    #: frames lost whole to a reset (``reset=``): the counters start after them
+    first_frame: int = 0
 
     @property
-    def fps(self) -> float:
-        """Frames per second the design took, at the configured pixel clock (the sensor's rate when it
-        lost nothing)."""
-        return self.cfg.clocks["pixel"] / self.frame_cycles if self.frame_cycles else 0.0
+    def fps_measured(self) -> float | None:
+        """Frames per second the design took, measured between successive frames' last pixels at the
+        configured pixel clock; None with fewer than two frames (nothing to measure)."""
+        return self.cfg.clocks["pixel"] / self.frame_cycles if self.frame_cycles else None
+
+    @property
+    def fps(self) -> float | None:
+        """:attr:`fps_measured` (the JSON's ``fps``)."""
+        return self.fps_measured
+
+    @property
+    def fps_sensor(self) -> float:
+        """The frame rate the sensor timing and pixel clock give (the configured rate)."""
+        return self.cfg.frame_rate
 
     @property
     def camera_overruns(self) -> list:
@@ -175,6 +192,7 @@ def run_frames(frames, cfg: SiftConfig, *, backend: str = "verilator", vcd: str 
     if 1 <= cfin["frames"] <= m:
         lost[cfin["frames"] - 1] = int(cfin["lost_frame"])
     lost = [cfg.width * cfg.height] * first_frame + lost
+    lost_total = int(cfin["lost"])
     delivered = [cfg.width * cfg.height - v for v in lost]
     cuts = [cut_frame(d, cfg, followed=k + 1 < n) for k, d in enumerate(delivered)]
 
@@ -191,17 +209,15 @@ def run_frames(frames, cfg: SiftConfig, *, backend: str = "verilator", vcd: str 
         dog_frames.append(seen)
         fr = fcol[(o, "frames")] - 1
         mx = np.maximum(fcol[(o, "max_level")], fcol[(o, "level")])
-        dr = fcol[(o, "dropped")]
+        dr = fcol[(o, "dropped_frame")]
         wr = fcol[(o, "written")]
-        prev = 0
         for j, k in enumerate(seen):
             sel = np.flatnonzero(fr == j)
             last = j == int(ffin[o]["frames"]) - 1
             if len(sel):
                 fifo_max[k][o] = int(mx[sel].max())
-            end = int(ffin[o]["dropped"]) if last else (int(dr[sel[-1]]) if len(sel) else prev)
-            fifo_drop[k][o] = end - prev
-            prev = end
+            # the FIFO's own per-frame count, as it stood at the frame's end (the next ``first`` clears it)
+            fifo_drop[k][o] = int(ffin[o]["dropped_frame"]) if last else (int(dr[sel[-1]]) if len(sel) else 0)
             kp_words[k][o] = int(ffin[o]["written"]) if last else (int(wr[sel[-1]]) if len(sel) else 0)
     stats = unpack(top.signature.members["kp_stats"].shape, res.monitor_final["kp_stats"])
     kp_status = _sum_stats(stats)
@@ -265,18 +281,16 @@ def run_frames(frames, cfg: SiftConfig, *, backend: str = "verilator", vcd: str 
     # Frame period: between successive frames' last pixels entering the DoG block.
     fin_idx = ccol[("frames_in",)]
     ends = [int(np.argmax(fin_idx >= j + 1)) for j in range(int(fin_idx.max()) if len(fin_idx) else 0)]
-    if len(ends) >= 2:
-        frame_cycles = (ends[-1] - ends[0]) * every / (len(ends) - 1)
-    else:
-        frame_cycles = float(cfg.frame_clocks)
-    desc = dstat = dcyc = None
+    frame_cycles = (ends[-1] - ends[0]) * every / (len(ends) - 1) if len(ends) >= 2 else 0.0
+    desc = dstat = dcyc = dlost = None
     if descriptors:
         desc, dstat, dcyc = _descriptors(res, top, cfg, t_after["orimag"], frames_of, n)
+        dlost = [undescribed(orimag[k], out_feats[k], desc[k], cfg, top.params) for k in range(n)]
     trace_levels = np.stack([fcol[(o, "level")] for o in range(cfg.octaves)])
     t_s = (np.flatnonzero(ok) + 1) * every / cfg.clocks["pixel"]
     return SystemRun(
         cfg=cfg, backend=backend, n_frames=n, features=out_feats, orimag=orimag, orimag_count=counts,
-        camera_lost=lost, camera_overrun=bool(cfin["overrun"]), kp_words=kp_words,
+        camera_lost=lost, camera_overrun=bool(cfin["overrun"]), camera_lost_total=lost_total, kp_words=kp_words,
         fifo_max=fifo_max, fifo_drop=fifo_drop,
         fifo_max_total=[int(ffin[o]["max_level_total"]) for o in range(cfg.octaves)],
         fifo_overflow=[bool(ffin[o]["overflow"]) for o in range(cfg.octaves)],
@@ -284,7 +298,8 @@ def run_frames(frames, cfg: SiftConfig, *, backend: str = "verilator", vcd: str 
         fifo_trace={"t_s": t_s, "level": trace_levels, "frames_in": fin_idx},
         cycles=dict(res.cycles), kp_status=kp_status, wall_s=res.wall_s, sim_s=res.sim_s,
         build_s=res.build_s, stop_reason=res.stop_reason, frame_cycles=float(frame_cycles),
-        descriptors=desc, desc_status=dstat, desc_cycles=dcyc, params=top.params if descriptors else None)
+        descriptors=desc, desc_status=dstat, desc_cycles=dcyc, params=top.params if descriptors else None,
+        desc_lost=dlost, first_frame=first_frame)
 
 
 def _descriptors(res, top, cfg, t_after, frames_of, n):
@@ -319,12 +334,7 @@ def _descriptors(res, top, cfg, t_after, frames_of, n):
                 ends.append(int(c))
             cur = None
     fo = frames_of([r[0]["octave"] for r in recs], [r[1] for r in recs])
-    # rank: the engine emits a feature's descriptors one after the other, the dominant one first
-    rank, prev = [], None
-    for rec in recs:
-        key = tuple(rec[0].values()) + (rec[1],)
-        rank.append(rank[-1] + 1 if key == prev else 0)
-        prev = key
+    rank = instance_ranks([tuple(r[0].values()) + (r[1],) for r in recs], [r[2] for r in recs])
     out = []
     for k in range(n):
         sel = [(r, q) for r, f, q in zip(recs, fo, rank) if f == k]
@@ -348,6 +358,21 @@ def _descriptors(res, top, cfg, t_after, frames_of, n):
     return out, status, cycles
 
 
+def instance_ranks(keys, thetas) -> list[int]:
+    """The rank of each descriptor the engine emitted, given its feature's ``keys`` and its ``thetas`` in
+    output order: the engine emits a feature's descriptors one after the other, the dominant one first
+    (rank 0); a feature Kp emitted twice (the same fields) is described twice, and its second instance
+    starts again at rank 0 with an angle its first instance already had."""
+    rank, prev, seen = [], None, set()
+    for key, th in zip(keys, thetas):
+        if key != prev or th in seen:
+            seen = set()
+        rank.append(len(seen))
+        seen.add(th)
+        prev = key
+    return rank
+
+
 def _sum_stats(stats: list) -> dict:
     """Kp cycle accounting of all cores as one: counts added, minima and maxima combined."""
     out = {}
@@ -359,33 +384,113 @@ def _sum_stats(stats: list) -> dict:
     return out
 
 
-def golden_frames(frames, cfg: SiftConfig, run: SystemRun | None = None):
-    """Golden's result for each frame (``golden.pipeline.run``); with ``run``, for the part of each frame
-    that reached the hardware in that run (see the module docstring): a frame the run took whole is
-    golden's own, a damaged one has the features of the centres whose DoG words reached Kp."""
+def undescribed(orimag, feats, desc, cfg: SiftConfig, params) -> int:
+    """How many features of ``feats`` (one frame's, FEATURE_DTYPE) the records ``desc`` (DESCRIPTOR_DTYPE,
+    ranked per instance as :func:`run_frames` gives them) leave without every descriptor: each feature
+    gets one per orientation that :func:`golden.descriptor_int.orientations` finds on ``orimag`` (the
+    engine's rule, on the data it had), and a feature Kp emitted twice is counted twice."""
+    from collections import Counter
+
+    from golden.descriptor_int import orientations
+
+    if len(feats) == 0:
+        return 0
+    rows, _ = orientations(orimag, feats, cfg, params)
+    per = np.bincount(rows, minlength=len(feats))
+    have = Counter((tuple(int(d[f]) for f in FEATURE_FIELDS), int(d["rank"])) for d in desc)
+    keys = Counter()
+    for f, q in zip(feats, per):
+        keys[(tuple(int(f[k]) for k in FEATURE_FIELDS), int(q))] += 1
+    lost = 0
+    for (key, q), m in keys.items():
+        complete = min(have[(key, r)] for r in range(q)) if q else m
+        lost += m - min(m, complete)
+    return lost
+
+
+def golden_frames(frames, cfg: SiftConfig, run: SystemRun | None = None, base=None):
+    """Golden's result for each frame (``golden.pipeline.run``, or ``base``: those results computed
+    before); with ``run``, for the part of each frame that reached the hardware in that run (see the
+    module docstring): a frame the run took whole is golden's own, a damaged one has the features of the
+    centres whose DoG words reached Kp."""
+    import copy
+
     from golden.kp import detect
     from golden.pipeline import run as golden_run
 
     out = []
     for k, f in enumerate(frames):
-        g = golden_run(f, cfg)
-        if run is not None and not _intact(run, k):
+        g = golden_run(f, cfg) if base is None else copy.copy(base[k])
+        if run is not None and not delivered_whole(run, k):
             g.features = detect(g.dogs, cfg, words=run.kp_words[k])[0]
         out.append(g)
     return out
 
 
-def _intact(run: SystemRun, k: int) -> bool:
+def delivered_whole(run: SystemRun, k: int) -> bool:
+    """Did frame ``k`` reach Kp whole: no camera pixel lost, every DoG word of every octave delivered?"""
     cfg = run.cfg
     return run.camera_lost[k] == 0 and all(
         run.kp_words[k][o] == cfg.octave_size(o)[0] * cfg.octave_size(o)[1] for o in range(cfg.octaves))
+
+
+def frame_losses(run: SystemRun, k: int) -> dict:
+    """What frame ``k`` lost, each from its own counter: ``camera_pixels``, ``fifo_words`` (per octave)
+    and, with the descriptor engine, ``features_undescribed``."""
+    out = {"camera_pixels": int(run.camera_lost[k]), "fifo_words": [int(v) for v in run.fifo_drop[k]]}
+    if run.desc_lost is not None:
+        out["features_undescribed"] = int(run.desc_lost[k])
+    return out
+
+
+def intact(run: SystemRun, k: int) -> bool:
+    """True only when frame ``k`` lost nothing: no camera pixel, no DoG word, no feature's descriptor."""
+    loss = frame_losses(run, k)
+    return delivered_whole(run, k) and loss["camera_pixels"] == 0 and not any(loss["fifo_words"]) \
+        and not loss.get("features_undescribed", 0)
+
+
+def saturated(run: SystemRun) -> list[str]:
+    """The run's loss counters that reached their top (their totals are then lower bounds), and the ones
+    whose per-frame counts do not add up to the counter's own total (a loss no frame was charged)."""
+    from hdl.layouts import TOTAL_BITS
+
+    top = (1 << TOTAL_BITS) - 1
+    out = []
+    if run.camera_lost_total >= top:
+        out.append("camera lost")
+    elif run.camera_lost_total != sum(run.camera_lost[run.first_frame:]):
+        out.append(f"camera lost: frames add up to {sum(run.camera_lost[run.first_frame:])}, the counter says "
+                   f"{run.camera_lost_total}")
+    for o, v in enumerate(run.fifo_dropped):
+        per = sum(fr[o] for fr in run.fifo_drop)
+        if v >= top:
+            out.append(f"FIFO {o} dropped")
+        elif per != v:
+            out.append(f"FIFO {o} dropped: frames add up to {per}, the counter says {v}")
+    if run.desc_status is not None:
+        from hdl.layouts import desc_status_layout
+        lay = desc_status_layout(run.cfg)
+        total = 0
+        for name in ("dropped_full", "dropped_late"):
+            total += run.desc_status[name]
+            if run.desc_status[name] >= (1 << lay[name].width) - 1:
+                out.append(f"descriptor engine {name}")
+        if sum(run.desc_lost) != total:
+            out.append(f"descriptor engine: frames add up to {sum(run.desc_lost)} features undescribed, "
+                       f"its counters say {total} dropped")
+    return out
 
 
 def compare(run: SystemRun, golden: list) -> list[dict]:
     """Per frame: does the RTL equal golden? ``{"features": bool, "orimag": bool, "matches_golden": bool,
     "intact": bool, "detail": str}``. A damaged frame is compared with golden's result for the part that
     arrived (:func:`golden_frames` with ``run``): its features, and the OriMag results received, which
-    must be a prefix of golden's."""
+    must be a prefix of golden's. Descriptors are compared feature by feature: every record the engine
+    emitted must be golden's for its feature, and the features it left without their descriptors must
+    be exactly the ones it counted (``features_undescribed``): a counted drop is a loss, not a difference."""
+    from collections import Counter
+
     from golden.descriptor_int import descriptor_records
     from golden.dog import cut_frame
     from golden.orimag import cut_pixels
@@ -393,7 +498,7 @@ def compare(run: SystemRun, golden: list) -> list[dict]:
     cfg = run.cfg
     out = []
     for k, g in enumerate(golden):
-        intact = _intact(run, k)
+        whole = delivered_whole(run, k)
         feat_ok = np.array_equal(run.features[k], g.features)
         cut = cut_frame(cfg.width * cfg.height - run.camera_lost[k], cfg, followed=k + 1 < run.n_frames)
         om_ok = True
@@ -410,19 +515,23 @@ def compare(run: SystemRun, golden: list) -> list[dict]:
         if not om_ok:
             detail.append("OriMag images differ")
         entry = {"features": bool(feat_ok), "orimag": bool(om_ok), "matches_golden": bool(feat_ok and om_ok),
-                 "intact": intact}
+                 "intact": intact(run, k), "losses": frame_losses(run, k)}
         if run.descriptors is not None:
             # golden.descriptor_int on golden's features and OriMag images (on a damaged frame: on the
             # ones the hardware received)
-            src = (g.orimag, g.features) if intact else (run.orimag[k], run.features[k])
+            src = (g.orimag, g.features) if whole else (run.orimag[k], run.features[k])
             want = descriptor_records(src[0], src[1], cfg, run.params)
-            d_ok = np.array_equal(run.descriptors[k], want)
-            if not d_ok:
-                got = run.descriptors[k]
-                same = min(len(got), len(want))
-                bad = int(np.count_nonzero(np.any(got["desc"][:same] != want["desc"][:same], axis=1)))
-                detail.append(f"descriptors: RTL {len(got)} vs golden {len(want)} ({bad} of the first {same} differ)")
+            got = run.descriptors[k]
+            extra = Counter(r.tobytes() for r in got) - Counter(r.tobytes() for r in want)
+            missing = undescribed(src[0], src[1], got, cfg, run.params)
+            d_ok = not extra and missing == run.desc_lost[k]
+            if extra:
+                detail.append(f"descriptors: {sum(extra.values())} of the RTL's {len(got)} are not golden's")
+            if missing != run.desc_lost[k]:
+                detail.append(f"descriptors: {missing} features of golden's {len(src[1])} lack theirs, "
+                              f"the run counted {run.desc_lost[k]}")
             entry["descriptors"] = bool(d_ok)
+            entry["descriptors_emitted"] = int(len(got))
             entry["matches_golden"] = bool(entry["matches_golden"] and d_ok)
         entry["detail"] = "; ".join(detail)
         out.append(entry)
@@ -430,13 +539,35 @@ def compare(run: SystemRun, golden: list) -> list[dict]:
 
 
 def frame_report(run: SystemRun, k: int, records: list, check: dict | None) -> dict:
-    """One entry of the JSON ``frames`` list (DESIGN.md keys)."""
+    """One entry of the JSON ``frames`` list: the features, FIFO maxima, what the frame lost (each from
+    its per-frame counter: ``fifo_overflows`` per octave, ``camera_overruns``, and with descriptors
+    ``features_undescribed``), ``intact`` (nothing lost) and ``matches_golden``."""
     n = run.n_frames
-    return {
+    rep = {
         "features": records,
         "fifo_max_occupancy": run.fifo_max[k],
         "fifo_overflows": run.fifo_drop[k],
         "camera_overruns": run.camera_lost[k],
         "cycles": {d: c / n for d, c in run.cycles.items()},
+        "intact": intact(run, k),
         "matches_golden": None if check is None else check["matches_golden"],
     }
+    if run.desc_lost is not None:
+        rep["features_undescribed"] = int(run.desc_lost[k])
+    return rep
+
+
+def run_losses(run: SystemRun) -> dict:
+    """The JSON's top-level ``losses``: each loss counter's total since reset beside the sum of its
+    per-frame counts, and the counters that saturated or do not add up (:func:`saturated`)."""
+    out = {"camera_pixels": {"total": run.camera_lost_total, "frames": [int(v) for v in run.camera_lost]},
+           "fifo_words": {"total": list(run.fifo_dropped),
+                          "frames": [[int(v) for v in fr] for fr in run.fifo_drop]}}
+    if run.desc_lost is not None:
+        st = run.desc_status
+        out["features_undescribed"] = {"total": int(st["dropped_full"] + st["dropped_late"]),
+                                       "queue_full": int(st["dropped_full"]), "late": int(st["dropped_late"]),
+                                       "frames": [int(v) for v in run.desc_lost]}
+    out["frames_damaged"] = [k for k in range(run.n_frames) if not intact(run, k)]
+    out["unaccounted"] = saturated(run)
+    return out
