@@ -170,3 +170,24 @@ def test_undescribed_counts_each_feature_without_every_descriptor():
     assert undescribed(g.orimag, feats, recs[~(same & (recs["rank"] == 1))], DEFAULT, DEFAULT_PARAMS) == 1
     twice = np.concatenate([feats, feats[:1]])
     assert undescribed(g.orimag, twice, recs, DEFAULT, DEFAULT_PARAMS) == 1
+
+
+def test_engine_drops_are_counted_losses_not_differences():
+    """A descriptor engine with one-place queues on a dense 64x48 frame drops features (queue full):
+    the frame is damaged and the drops are counted per frame and in total, yet every descriptor the
+    hardware emitted is golden's for its feature, so the comparison says it matches."""
+    from sim.io import dense_texture
+    from sim.system import compare, golden_frames, intact, run_frames, saturated
+    from tests.conftest import needs_verilator
+
+    needs_verilator()
+    cfg = SiftConfig(width=64, height=48, desc_queue_depth=1)
+    frames = [dense_texture(64, 48, seed=s) for s in (1, 2)]
+    run = run_frames(frames, cfg, descriptors=True)
+    assert run.stop_reason == "done"
+    st = run.desc_status
+    assert st["dropped_full"] > 0 and sum(run.desc_lost) == st["dropped_full"] + st["dropped_late"]
+    assert saturated(run) == [] and not intact(run, 0)
+    checks = compare(run, golden_frames(frames, cfg, run))
+    assert all(c["matches_golden"] and c["descriptors"] for c in checks), [c["detail"] for c in checks]
+    assert checks[0]["losses"]["features_undescribed"] == run.desc_lost[0] > 0
