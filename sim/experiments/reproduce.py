@@ -73,7 +73,7 @@ def measure_throughput(cfg: SiftConfig, names, area: bool = False) -> dict:
         "orimag_shortfall": [s for g in range(len(cfg.cordic_groups)) if (s := orimag_shortfall(cfg, g))],
         "rtl_equals_golden": ok, "sim_s_per_frame": r.sim_s / len(frames), "area": None,
     }
-    t["realtime"] = bool(t["fps"] >= 30.0 - 1e-6 and t["clocks_le_100mhz"] and lost == 0
+    t["realtime"] = bool(t["fps"] is not None and t["fps"] >= 30.0 - 1e-6 and t["clocks_le_100mhz"] and lost == 0
                          and not any(t["fifo_overflow"]) and ok)
     if area:
         from synth.estimate import estimate
@@ -106,7 +106,8 @@ def measure_descriptors(cfg: SiftConfig, frames, label: str) -> dict:
         emitted_ok &= all(d.tobytes() in want for d in r.descriptors[k])
     st = r.desc_status
     return {"frames": label, "width": cfg.width, "height": cfg.height, "features_per_frame": [len(f) for f in r.features],
-            "descriptors_per_frame": n, "fps": r.fps, "descriptors_per_s": float(np.mean(n) * r.fps),
+            "descriptors_per_frame": n, "fps": r.fps,
+            "descriptors_per_s": float(np.mean(n) * r.fps) if r.fps else None,
             "nios_ii_descriptors_per_s": 1.0 / NIOS_II_S_PER_DESCRIPTOR,
             "orimag_hz": cfg.orimag_hz, "cycles_per_descriptor_mean": r.desc_cycles["work_per_descriptor"],
             "cycles_per_feature_min": r.desc_cycles["feature_min"], "cycles_per_feature_max": r.desc_cycles["feature_max"],
