@@ -152,7 +152,7 @@ def test_simulate_bad_input(tmp_path, case):
     out = tmp_path / "o.json"
     argv, needle = {
         "bad video": (["simulate", bad], "video"),
-        "zero frames": (["simulate", "--frames", "0"], "--frames must be >= 1"),
+        "zero frames": (["simulate", "--frames", "0"], "--frames: must be an integer >= 1"),
         "unknown backend": (["simulate", "--backend", "icarus"], "unknown backend"),
         "unwritable vcd": (["simulate", "--vcd", tmp_path / "missing" / "x.vcd"], "does not exist"),
         "bad depths": (["fifo", "--depths", "127,0"], "--depths"),

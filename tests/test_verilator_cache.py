@@ -178,10 +178,18 @@ def test_interrupt_kills_the_model_and_removes_its_directory(cache, tmp_path, mo
         return p
 
     monkeypatch.setattr(vl, "_spawn", spawn)
+    # pytest-xdist's workers ignore SIGINT (the controller owns Ctrl-C): give this test Python's own
+    # handler, so that the signal raises KeyboardInterrupt as it does for a user at a terminal
+    if threading.current_thread() is not threading.main_thread():
+        pytest.skip("SIGINT reaches only the main thread")
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
     t0 = time.monotonic()
-    with pytest.raises(KeyboardInterrupt):                    # a run that would take hours
-        simulate(Reg(), {"i": pixels(10)}, {"o": 11}, clocks={"sync": 1e6}, max_cycles=1 << 40,
-                 cache_dir=str(cache))
+    try:
+        with pytest.raises(KeyboardInterrupt):                # a run that would take minutes
+            simulate(Reg(), {"i": pixels(10)}, {"o": 11}, clocks={"sync": 1e6}, max_cycles=1 << 30,
+                     cache_dir=str(cache))
+    finally:
+        signal.signal(signal.SIGINT, old)
     assert time.monotonic() - t0 < 30
     (p,) = spawned
     assert p.returncode is not None

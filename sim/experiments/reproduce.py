@@ -184,7 +184,8 @@ def reproduce(out, quick: bool = False, workers: int = 1, quiet: bool = False, h
     # 2. throughput at 320x240: frame period measured over back-to-back frames at the needed pixel clock
     step(1)
     t0 = time.perf_counter()
-    throughput = {"320x240": measure_throughput(full, PHOTOS if not quick else PHOTOS[:1], area=area)}
+    # at least two frames each: a frame rate is measured between frames
+    throughput = {"320x240": measure_throughput(full, PHOTOS if not quick else PHOTOS[:2], area=area)}
     done(1, t0)
 
     # 3. 640x480 with the paper's units (it cannot keep up) and with the parallelism the vga preset adds;
@@ -192,7 +193,7 @@ def reproduce(out, quick: bool = False, workers: int = 1, quiet: bool = False, h
     step(2)
     t0 = time.perf_counter()
     if not quick:
-        throughput["640x480 paper units"] = measure_throughput(SiftConfig(width=640, height=480), PHOTOS[:1])
+        throughput["640x480 paper units"] = measure_throughput(SiftConfig(width=640, height=480), PHOTOS[:2])
         throughput["640x480"] = measure_throughput(SiftConfig(**preset("vga")), PHOTOS, area=area)
         if hd:
             throughput["1280x720"] = measure_throughput(SiftConfig(**preset("hd720")), PHOTOS[:2], area=area)
@@ -204,7 +205,7 @@ def reproduce(out, quick: bool = False, workers: int = 1, quiet: bool = False, h
     from ..io import dense_texture
     dcfg = fcfg if quick else full
     desc_hw = {"photographs": measure_descriptors(dcfg, [photo(n, dcfg.width, dcfg.height) for n in
-                                                          (PHOTOS[:1] if quick else PHOTOS)], "photographs")}
+                                                          (PHOTOS[:2] if quick else PHOTOS)], "photographs")}
     if not quick:
         desc_hw["dense"] = measure_descriptors(full, [dense_texture(full.width, full.height, seed=s) for s in (1, 2)],
                                                "dense texture (sim.io.dense_texture, seeds 1, 2)")

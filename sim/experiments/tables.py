@@ -160,8 +160,9 @@ def markdown(r: dict) -> str:
                  f"`--preset paper` {pct(pp['correct_match_rate'][ratio])}, {pp['correct_matches'][ratio]} |")
     for size, t in r["throughput"].items():
         pf = P["fps"].get(size)
-        L.append(f"| frame time / rate {size} | {'33 ms / 30 fps' if pf else '-'} | {t['frame_ms']:.2f} ms / "
-                 f"{t['fps']:.2f} fps, {t['camera_overruns']} camera pixels lost (pixel {t['pixel_hz'] / 1e6:.3f} MHz, "
+        rate = f"{t['frame_ms']:.2f} ms / {t['fps']:.2f} fps" if t["fps"] else "rate not measured (one frame)"
+        L.append(f"| frame time / rate {size} | {'33 ms / 30 fps' if pf else '-'} | {rate}"
+                 f", {t['camera_overruns']} camera pixels lost (pixel {t['pixel_hz'] / 1e6:.3f} MHz, "
                  f"Kp {t['kp_hz'] / 1e6:g} MHz, OriMag {t['orimag_hz'] / 1e6:g} MHz) |")
     L = [x for x in L if x is not None] + [""]
     L += ["## Table I: required vs achieved parallelism", "",
