@@ -20,13 +20,23 @@ edit renumbered them).
 
 The root ``pyproject.toml``'s ``[tool.mutmut]`` runs every block in one ``mutmut run`` instead (slower:
 every mutant then meets all the blocks' tests).
+
+**Records.** ``tests/mutation/BLOCK.json`` (``--records DIR``; ``--no-record`` to leave them alone) is the
+block's record of runs and of what its survivors were: each run appends its counts, its command line and
+its survivors' names there, with ``review`` null until someone has read the survivors and filled in how
+many were killed since by new tests, were dead code (removed) or are equivalent, the classes under
+``equivalent`` and the faults under ``killed_since``. ``--docs FILE`` rewrites the scores and classes
+that :func:`render` makes from the records between FILE's markers (docs/testing.md), without running
+mutmut; ``tests/test_mutation_records.py`` checks that docs/testing.md is what the records render.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import fnmatch
 import json
+import shlex
 import shutil
 import subprocess
 import sys
@@ -36,6 +46,8 @@ from collections import Counter
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+#: the blocks' records (one JSON file per block, :func:`record_run`, :func:`render`)
+RECORDS = ROOT / "tests" / "mutation"
 
 #: block -> (files mutated, pytest selection)
 BLOCKS = {
@@ -143,7 +155,8 @@ def run_block(block: str, out: Path, children: int, sel: Selection = Selection()
 
 def report_block(block: str, d: Path, sel: Selection = Selection(), wall_s: float | None = None) -> dict:
     """The counts and survivors of a block's mutmut directory ``d`` (also after an interrupted run)."""
-    res = {n: s for n, s in results(d).items() if s != "not checked"}
+    every = results(d)
+    res = {n: s for n, s in every.items() if s != "not checked"}
     counts = Counter(res.values())
     survivors = [n for n, s in res.items() if s not in ("killed", "timeout")]
     with open(d / "survivors.txt", "w") as f:
@@ -151,15 +164,156 @@ def report_block(block: str, d: Path, sel: Selection = Selection(), wall_s: floa
             diff = subprocess.run(["mutmut", "show", n], cwd=d, capture_output=True, text=True).stdout
             lines = [ln for ln in diff.splitlines() if ln[:1] in "+-" and ln[:3] not in ("+++", "---")]
             f.write(f"{n}: {res[n]}\n" + "\n".join(lines) + "\n\n")
+    pats = sel.patterns()
+    chosen = [n for n in every if not pats or any(fnmatch.fnmatchcase(n, p) for p in pats)]
     return {"block": block, "files": BLOCKS[block][0], "mutants": len(res), "killed": counts["killed"],
             "timeout": counts["timeout"], "survived": counts["survived"], "no_tests": counts["no tests"],
             "other": {k: v for k, v in counts.items()
                       if k not in ("killed", "timeout", "survived", "no tests")},
             "sample": sel.label(),
-            "wall_s": None if wall_s is None else round(wall_s, 1)}
+            "wall_s": None if wall_s is None else round(wall_s, 1),
+            # for the record (record_run): the block's mutants, whether the run checked all it chose, who survived
+            "total": len(every), "complete": all(n in res for n in chosen), "survivors": survivors}
 
 
-def main(argv=None) -> int:
+def command(block: str, sel: Selection = Selection()) -> str:
+    """The command line that runs ``sel``'s mutants of ``block``."""
+    args = ["python", "-m", "tests.mutation", block]
+    if sel.every != 1:
+        args += ["--every", str(sel.every)] + (["--rest"] if sel.rest else [])
+    if sel.digits:
+        args += ["--digits", sel.digits]
+    for n in sel.names:
+        args += ["--names", n]
+    return shlex.join(args)
+
+
+def parse_command(cmd: str) -> tuple[list[str], Selection]:
+    """The blocks and :class:`Selection` of a ``python -m tests.mutation ...`` command line (``ValueError``
+    if it is not one this module's parser takes)."""
+    argv = shlex.split(cmd)
+    if argv[:3] != ["python", "-m", "tests.mutation"]:
+        raise ValueError(f"not a python -m tests.mutation command: {cmd!r}")
+    try:
+        a = _parser().parse_args(argv[3:])
+    except SystemExit:
+        raise ValueError(f"python -m tests.mutation refuses {cmd!r}") from None
+    return a.blocks, Selection(a.every, a.rest, a.digits, tuple(a.names))
+
+
+def record_run(res: dict, sel: Selection, records: Path = RECORDS) -> Path:
+    """Append a run's counts to its block's record ``records/BLOCK.json`` (made if missing), ``review``
+    null; a recount (``--report``) of the same selection replaces the last run if that is not yet reviewed."""
+    block = res["block"]
+    path = records / f"{block}.json"
+    if path.exists():
+        rec = json.loads(path.read_text())
+    else:
+        rec = {"block": block, "title": block, "files": BLOCKS[block][0], "tests": BLOCKS[block][1],
+               "goal_met": False, "runs": [], "killed_since": [], "dead_code": [], "equivalent": [], "notes": []}
+    run = {"command": command(block, sel), "selection": sel.label(), "complete": res["complete"],
+           "mutants": res["total"], "killed": res["killed"], "timeout": res["timeout"],
+           "survived": res["survived"], "no_tests": res["no_tests"]}
+    if res["other"]:
+        run["other"] = res["other"]
+    run.update(review=None, survivors=res["survivors"])
+    runs = rec["runs"]
+    if runs and runs[-1]["command"] == run["command"] and runs[-1].get("review") is None:
+        runs[-1] = run
+    else:
+        runs.append(run)
+    records.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(rec, indent=1, ensure_ascii=False) + "\n")
+    tmp.replace(path)
+    return path
+
+
+def load_records(records: Path = RECORDS) -> dict[str, dict]:
+    """Every block's record, in :data:`BLOCKS`' order (blocks without one left out)."""
+    return {b: json.loads((records / f"{b}.json").read_text()) for b in BLOCKS if (records / f"{b}.json").exists()}
+
+
+def checked(run: dict) -> int:
+    return run["killed"] + run["timeout"] + run["survived"] + sum(run.get("other", {}).values())
+
+
+def score(run: dict) -> float:
+    """(killed + timeout) / (killed + timeout + survived): a timeout is a mutant whose tests hung, a detection."""
+    det = run["killed"] + run["timeout"]
+    return det / max(1, det + run["survived"])
+
+
+def _n(v) -> str:
+    return "?" if v is None else f"{v:,}"
+
+
+def render(records: dict[str, dict]) -> str:
+    """The markdown of docs/testing.md's mutation scores and survivor classes, from the records."""
+    out = ["| block (files) | run | mutants | checked | killed | timeout | survived | score "
+           "| killed since | dead code | equivalent |",
+           "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for b, rec in records.items():
+        files = ", ".join(f"`{f}`" for f in rec["files"])
+        for i, r in enumerate(rec["runs"]):
+            head = f"{b} ({files})" if i == 0 else "the same"
+            part = "" if r["complete"] else " (part)"
+            rv = r.get("review")
+            after = ["not reviewed"] * 3 if rv is None else [_n(rv[k]) for k in ("killed_since", "dead_code",
+                                                                                   "equivalent")]
+            nt = f" (+{r['no_tests']} no tests)" if r["no_tests"] else ""
+            out.append(f"| {head} | `{r['command'].removeprefix('python -m tests.mutation ')}`{part} "
+                       f"| {r['mutants']:,} | {checked(r):,}{nt} | {r['killed']:,} | {r['timeout']:,} "
+                       f"| {r['survived']:,} | {100 * score(r):.1f} % | " + " | ".join(after) + " |")
+    for b, rec in records.items():
+        out += ["", f"#### {b}: {rec['title']}", "",
+                "Every non-equivalent mutant killed: " + ("yes." if rec["goal_met"] else "not yet.")]
+        for r in rec["runs"]:
+            if not r["complete"] and r.get("part"):
+                out += ["", f"`{r['command']}` checked part of its selection: {r['part']}."]
+            if r.get("note"):
+                out += ["", f"`{r['command']}`: {r['note']}."]
+        if rec["killed_since"]:
+            out += ["", "Killed since by new tests:", ""]
+            out += [f"* {k['fault']}" + (" (" + ", ".join(f"`{t}`" for t in k["tests"]) + ")" if k["tests"] else "")
+                    for k in rec["killed_since"]]
+        if rec["dead_code"]:
+            out += ["", "Dead code, removed:", ""]
+            out += [f"* {d['what']}" + ("" if d["count"] is None else f" ({d['count']})") for d in rec["dead_code"]]
+        for g in rec["equivalent"]:
+            cmds = ", ".join(f"`{rec['runs'][i]['command'].removeprefix('python -m tests.mutation ')}`"
+                             for i in g["runs"])
+            out += ["", f"Equivalent survivors of {cmds}:", ""]
+            out += [f"* {c['class']}" + ("" if c["count"] is None else f" ({c['count']})") + f": {c['reason']}"
+                    for c in g["classes"]]
+        for note in rec["notes"]:
+            out += ["", note]
+    return "\n".join(out) + "\n"
+
+
+#: docs/testing.md's markers around :func:`render`'s text
+BEGIN, END = "<!-- mutation records: begin (python -m tests.mutation --docs docs/testing.md) -->", \
+    "<!-- mutation records: end -->"
+
+
+def rendered_section(text: str) -> str:
+    """The text between the markers (``ValueError`` if they are missing)."""
+    i, j = text.find(BEGIN), text.find(END)
+    if i < 0 or j < i:
+        raise ValueError("no mutation-records markers")
+    return text[i + len(BEGIN):j].strip("\n") + "\n"
+
+
+def write_docs(path: Path, records: dict[str, dict]) -> None:
+    text = path.read_text()
+    rendered_section(text)
+    i, j = text.find(BEGIN) + len(BEGIN), text.find(END)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(text[:i] + "\n" + render(records) + text[j:])
+    tmp.replace(path)
+
+
+def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m tests.mutation", description=__doc__.splitlines()[0])
     p.add_argument("blocks", nargs="*", metavar="BLOCK", help=f"default: {' '.join(BLOCKS)}")
     p.add_argument("--out", type=Path, default=ROOT / "mutation")
@@ -174,7 +328,24 @@ def main(argv=None) -> int:
                    help="run only the mutants whose names match (repeatable; mutmut's patterns)")
     p.add_argument("--report", action="store_true",
                    help="only recount the blocks already run in DIR (no mutmut run)")
+    p.add_argument("--records", type=Path, default=RECORDS,
+                   help="the blocks' record files, BLOCK.json (default: tests/mutation)")
+    p.add_argument("--no-record", action="store_true", help="do not append the runs to the records")
+    p.add_argument("--docs", type=Path, metavar="FILE",
+                   help="only rewrite FILE's mutation section from the records (no mutmut run)")
+    return p
+
+
+def main(argv=None) -> int:
+    p = _parser()
     a = p.parse_args(argv)
+    if a.docs is not None:
+        try:
+            write_docs(a.docs, load_records(a.records))
+        except (OSError, ValueError) as e:
+            p.error(f"cannot rewrite {a.docs}: {e}")
+        print(f"rewrote {a.docs}'s mutation section from {a.records}")
+        return 0
     if a.rest and a.every == 1:
         p.error("--rest needs --every 2, 5 or 10")
     if a.digits and (not a.digits.isdigit() or a.rest or a.every != 1):
@@ -202,6 +373,8 @@ def main(argv=None) -> int:
             sel = given
             print(f"{b}: mutating {' '.join(BLOCKS[b][0])} ...", flush=True)
             res = run_block(b, a.out, a.children, sel)
+        if not a.no_record:
+            print(f"{b}: recorded in {record_run(res, sel, a.records)}", flush=True)
         res.update(dataclasses.asdict(sel), names=list(sel.names))
         # re-read: another run may have written its blocks meanwhile
         summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
