@@ -142,7 +142,7 @@ class SiftConfig:
     height: int = 240
     octaves: int = 3
     scales: int = 6                 #: Gaussian images per octave (s + 3 with s = 3 intervals)
-    sigma0: float = 0.8             #: total blur of G0 in octave pixels (see README: 7-tap limit)
+    sigma0: float = 0.8             #: total blur of G0 in octave pixels (docs/design.md "DoG block")
     sigma_in: float = 0.5           #: blur assumed already present in the camera image
     kernel_taps: int = 7
     coef_max: int = 255             #: largest kernel coefficient (8-bit multiplier operand)
@@ -150,13 +150,13 @@ class SiftConfig:
     seed_scale: int = 2             #: G index (of octave n) decimated by 2 to feed octave n+1
     orimag_scale: int = 2           #: G index per octave sent to OriMag (configuration 12)
     # --- DoG (IV-C1, Fig. 5) ---
-    #: 9 bits signed at LSB 1/8 (range +-32 grey levels; README "Accuracy"); the paper's is 5 bits
+    #: 9 bits signed at LSB 1/8 (+-32 grey levels; docs/design.md "Deviations from the paper"); the paper's is 5 bits
     #: unsigned (``--preset paper``); with dog_signed, 9 + dog_frac_bits bits are lossless
     dog_bits: int = 9
     dog_signed: bool = True
     #: Fraction bits of the DoG LSB: the subtractors take each column pass's result rounded to
     #: ``8 + dog_frac_bits`` bits (the cascade, line buffers and OriMag keep 8-bit pixels), so one DoG
-    #: LSB is ``2**-dog_frac_bits`` grey levels. 3 = an eighth of a grey level (README "Accuracy").
+    #: LSB is ``2**-dog_frac_bits`` grey levels. 3 = an eighth of a grey level (docs/design.md "DoG block").
     dog_frac_bits: int = 3
     #: Fraction bits the row pass keeps: its result, stored in the column pass's line buffers, is
     #: ``8 + row_frac_bits`` bits (units ``2**-row_frac_bits``). The Gaussian pixels themselves (the
@@ -189,7 +189,7 @@ class SiftConfig:
     #: An axis moves when ``|off_q| >= 2**(frac-1) + refine_margin`` (Q.kp_frac_bits) and a point is
     #: kept when every ``|off_q|`` is below that. 0 = the paper's 0.5; 64 = 0.75, so that a point whose
     #: offset is about +-0.5 no longer ping-pongs between two pixels until "more than three moves"
-    #: rejects it (README "Accuracy").
+    #: rejects it (docs/design.md "Deviations from the paper").
     refine_margin: int = 64
     window_rows: int = 1            #: refinement may move at most this many rows from the candidate
     refine: bool = True             #: location refinement (eq. 4) on/off (Fig. 2)
@@ -199,8 +199,8 @@ class SiftConfig:
     fps: float = 30.0
     pixel_hz: float | None = None   #: None = the sensor's (width + h_blank) * (height + v_blank) * fps
     #: 75 MHz: the default detector (signed DoG: both blob polarities) gives Kp about twice the paper's
-    #: candidates, which at the paper's 50 MHz overflow octaves 1-2's FIFOs (README "Throughput");
-    #: ``--preset paper`` keeps 50 MHz
+    #: candidates, which at the paper's 50 MHz overflow octaves 1-2's FIFOs; ``--preset paper``
+    #: keeps 50 MHz (docs/design.md "Deviations from the paper")
     kp_hz: float = 75e6
     orimag_hz: float = 100e6
     # --- the camera (hdl.camera; README "Camera and throughput") ---
@@ -525,11 +525,11 @@ PRESETS = {
     # 640x480 at 30 frames/s from the OV7725's VGA timing (12.0 MHz pixel clock), every clock <= 100 MHz:
     # three CORDIC modules for octave 0 (one takes 4.76 M pixels/s, the line brings 12 M/s), octave 0's
     # own Kp core at 100 MHz and a second for octaves 1-2; octave 0's FIFO at 512 (the five photographs
-    # need at most ~175 words at 640x480, README "Throughput").
+    # need 97 words at 640x480, README "Camera and throughput").
     "vga": {"width": 640, "height": 480, "cordic_units": (3, 1), "kp_cores": 2, "kp_hz": 100e6,
             "fifo_depths": (512, 256, 512)},
     # 1280x720 at 30 frames/s from a SMPTE 296M raster (37.125 MHz): eight CORDIC modules for octave 0,
-    # two for octaves 1-2, and Kp cores at 200 MHz -- above the 100 MHz goal (README "Throughput").
+    # two for octaves 1-2, and Kp cores at 200 MHz -- above the 100 MHz goal (README "Camera and throughput").
     "hd720": {"width": 1280, "height": 720, "cordic_units": (8, 2), "kp_cores": 2, "kp_hz": 200e6,
               "fifo_depths": (1024, 512, 512)},
 }

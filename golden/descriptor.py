@@ -6,7 +6,7 @@ image per octave, ``cfg.orimag_scale``) and the feature records of Kp (FIFO D). 
 vectorised over features; the only Python loops run over the octaves (one OriMag image each) and
 the 8 corners of the trilinear interpolation.
 
-Choices where the paper is silent (also in README's "Design choices"):
+Choices where the paper is silent (also in docs/design.md "Software descriptor and matching"):
 
 * **Region.** A 16x16 grid of samples centred on the feature's sub-pixel position in octave pixels:
   grid coordinates ``u, v in {-7.5, ..., 7.5}``, always read from the one OriMag image of the
@@ -45,7 +45,7 @@ Choices where the paper is silent (also in README's "Design choices"):
   raises the correct-match rate from 96.3 % to 97.6 % at ratio 0.6 and from 82.2 % to 88.1 % at
   0.8, with more correct matches at both; the hardware's coarse gradients (36 orientation codes,
   10-bit magnitudes of 8-bit Gaussians) let a few strong edges dominate a plain descriptor. A lower
-  clamp trades correct matches for rate (README, "Descriptor normalisation").
+  clamp trades correct matches for rate (``siftrtl evaluate --param clamp=0.1``).
 """
 
 from __future__ import annotations

@@ -25,7 +25,7 @@ class DescriptorParams:
     quant: float = 512.0        #: byte quantisation factor
     #: Lowe's extra orientations: every other local peak of the smoothed histogram reaching
     #: ``ori_peaks`` times the highest gives one more descriptor of the same feature at that peak
-    #: (Lowe: 0.8; README "Accuracy"). 0 = one orientation per feature (the paper).
+    #: (Lowe: 0.8; docs/design.md "Deviations from the paper"). 0 = one orientation per feature (the paper).
     ori_peaks: float = 0.8
     #: "float" (this module, float64: the reference) or "int" (:mod:`golden.descriptor_int`, the
     #: fixed-point specification of a hardware descriptor engine); :func:`descriptors` dispatches on it.

@@ -9,7 +9,8 @@ greater than all 26 neighbours in the 3x3x3 block (or, with signed DoG, smaller 
 Ties: with ``extremum_tiebreak`` (default) ``D`` may *equal* the neighbours that come before it in
 (scale, row, column) order and must strictly exceed the later ones, so a plateau of equal 5-bit values
 yields exactly one candidate (its last point) instead of none; without it every comparison is strict.
-(5-bit DoG ties constantly: the strict test loses most blobs and halves repeatability, see README.)
+(5-bit DoG ties constantly: the strict test loses most blobs and halves repeatability, see
+docs/design.md "Deviations from the paper".)
 With the paper's unsigned 5-bit DoG only maxima exist (Fig. 5). The scales of one (x, y) are tested
 in parallel, as the paper's Extreme module does.
 

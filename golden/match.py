@@ -25,7 +25,7 @@ FLANN_CHECKS = 128    #: leaves examined per query; ample for a few hundred 128-
 
 #: Lowe's ratio-test threshold used by default everywhere (CLI, evaluation). Stricter than Lowe's 0.8:
 #: the paper's SLAM use wants few false positives (V-A); 0.6 keeps ~14 % of features matched (the
-#: paper: 135 of 630) and the README reports 0.8 beside it.
+#: paper: 135 of 630); README "Accuracy" reports 0.7 and 0.8 beside it.
 MATCH_RATIO = 0.6
 
 

@@ -9,7 +9,7 @@ Domains (submodules only use ``sync`` and are renamed; this module uses them and
 definition to whoever instantiates it: :class:`hdl.clocking.ClockedTop` (with reset inputs, or
 reset-less for the simulators), the Stratix II platform, or the ECP5 build's core top): ``pixel``
 (the camera and the DoG block, ``cfg.pixel_clock_hz``: the sensor's pixel clock, 4.80 MHz for the
-OV7725's QVGA timing at 30 frames/s), ``kp`` (``cfg.kp_hz``, 50 MHz) and ``orimag``
+OV7725's QVGA timing at 30 frames/s), ``kp`` (``cfg.kp_hz``, 75 MHz) and ``orimag``
 (``cfg.orimag_hz``, 100 MHz). Every stream crossing is a dual-clock FIFO
 (:class:`hdl.cdc.AsyncStream`); Kp's counters reach the pixel domain through a
 :class:`hdl.cdc.StatusSnapshot`.

@@ -1,4 +1,4 @@
-"""Feature lists as JSON records (the ``features`` of every report, the stable keys README's "Commands" lists)."""
+"""Feature lists as JSON records (the ``features`` of every report, the stable keys README "JSON reports" lists)."""
 
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 # amaranth: UnusedElaboratable=no
 """``siftrtl build``: the ECP5 flow end to end on small designs (seconds each), its report and its verdict.
 
-Whole-design builds take about 10 minutes a core: they are benchmarks (README's timing table), not tests.
+Whole-design builds take about 10 minutes a core: they are benchmarks (README "FPGA build"), not tests.
 """
 
 import json

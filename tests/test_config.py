@@ -9,8 +9,8 @@ from golden.config import integer_gaussian_kernel
 
 
 def test_defaults_match_the_paper():
-    """The paper's structure in the default; where the default's arithmetic differs (README "Accuracy"),
-    the paper preset restores the paper's."""
+    """The paper's structure in the default; where the default's arithmetic differs (docs/design.md "Deviations
+    from the paper"), the paper preset restores the paper's."""
     from golden.config import preset
     c = DEFAULT
     assert (c.width, c.height, c.octaves, c.scales) == (320, 240, 3, 6)

@@ -87,7 +87,7 @@ def test_set_result():
 
 
 def test_accuracy_acceptance(test_set_result):
-    """Issue 15's acceptance, on the held-out TEST set (83 pairs no parameter was chosen on), golden (= the
+    """The accuracy acceptance, on the held-out TEST set (83 pairs no parameter was chosen on), golden (= the
     RTL) and OpenCV SIFT matched the same way at the same ratio: at 0.8 the rate within 2 points of
     OpenCV's and at least as many correct matches; at 0.6 the rate within 1 point; repeatability at least
     OpenCV's; at least 12 features (keypoints) on every frame. Measured (README "Accuracy"): 0.6 99.0 % vs
@@ -102,7 +102,7 @@ def test_accuracy_acceptance(test_set_result):
     assert g8["correct"] >= c8["correct"], (g8["correct"], c8["correct"])
     assert g6["rate"] >= c6["rate"] - 0.01, (g6["rate"], c6["rate"])
     assert g["repeatability"] >= cv["repeatability"], (g["repeatability"], cv["repeatability"])
-    # README's golden figures pinned: rates within 1 point, correct matches within 10 %
+    # README "Accuracy": golden's figures pinned, rates within 1 point, correct matches within 10 %
     assert g6["rate"] == pytest.approx(0.990, abs=0.01) and g8["rate"] == pytest.approx(0.950, abs=0.01)
     assert g6["correct"] == pytest.approx(30544, rel=0.1) and g8["correct"] == pytest.approx(43561, rel=0.1)
     # the real stereo pairs (a true viewpoint change, disparity ground truth) are in it and score

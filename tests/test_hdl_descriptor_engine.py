@@ -544,7 +544,7 @@ def _signal_products(cfg, params=DEFAULT_PARAMS):
 
 def test_spatial_weights_take_no_multiplier_in_cells_of_4():
     """The default cells of 4 columns take the 16 spatial-weight products (8 banks, two weights each)
-    by shift-and-add (the weights are 1, 3, 5, 7 eighths), as README's datapath says; cells of another
+    by shift-and-add (the weights are 1, 3, 5, 7 eighths), as docs/design.md "Descriptor engine" says; cells of another
     width multiply (the general path): 16 more products of two signals, the rest of the engine alike.
     Equality with golden cannot tell the two apart (the same integers), only the hardware built."""
     general = DescriptorParams(region=8, subregions=4, desc_bins=8, arithmetic="int")      # cells of 2
@@ -569,8 +569,8 @@ def test_other_grid_layouts(small_frame, region, subregions, bins):
 @pytest.mark.parametrize("width, height", [(48, 32), (35, 30)])
 def test_window_memory_is_the_rows_it_keeps(width, height):
     """Each octave's window is exactly ``desc_window_rows`` rows of its octave's width (rounded up to
-    even: four banks of half-columns), one magnitude and one orientation code per word, as README's
-    area says, and no more: the memories of the elaborated Verilog, for even (48, 24, 12; 18) and odd
+    even: four banks of half-columns), one magnitude and one orientation code per word, as docs/design.md
+    "Descriptor engine" says, and no more: the memories of the elaborated Verilog, for even (48, 24, 12; 18) and odd
     (35, 9) octave widths. Equality with golden cannot see a window addressed with a wider stride."""
     from amaranth.back import verilog
 

@@ -246,11 +246,11 @@ def test_words_before_the_first_first_are_ignored():
 
 
 def test_cycle_model_and_storage_literals():
-    """README's figures of the documented state machine, pinned as literals (the RTL's cycles are measured
-    against ``kp_cycles`` elsewhere; these catch a change of the model itself): the 9-step divider (8 with
-    the paper's 0.5 threshold, 12 when the threshold's lowest set bit is bit 0), the worst single check
-    (138 cycles; 134 with the paper preset) and the row storage (161,280 bits; 94,080 with the paper's
-    5-bit DoG; the Yosys estimate's RAM bits of the Kp block)."""
+    """The figures of the documented state machine (docs/design.md "Kp block"), pinned as literals (the
+    RTL's cycles are measured against ``kp_cycles`` elsewhere; these catch a change of the model itself):
+    the 9-step divider (8 with the paper's 0.5 threshold, 12 when the threshold's lowest set bit is bit
+    0), the worst single check (138 cycles; 134 with the paper preset) and the row storage (161,280 bits;
+    94,080 with the paper's 5-bit DoG; the Yosys estimate's RAM bits of the Kp block)."""
     from golden.config import preset
     from hdl.kp.core import divider_schedule
     paper = DEFAULT.replace(**preset("paper"))
@@ -273,9 +273,9 @@ def test_one_neighbour_decides(dy, dx):
 
 
 def test_verilog_converts():
-    """Kp for the default (signed 9-bit DoG) and the paper's configuration, with README's shared
-    multipliers (three 27x14-bit; 19x10 with the paper's 5-bit DoG) and its documented row storage
-    (``memory_bits``, equal to the memories of the Verilog), and the whole FIFOs + arbiter + Kp."""
+    """Kp for the default (signed 9-bit DoG) and the paper's configuration, with the shared multipliers
+    of docs/design.md "Kp block" (three 27x14-bit; 19x10 with the paper's 5-bit DoG) and its documented
+    row storage (``memory_bits``, equal to the memories of the Verilog), and the whole FIFOs + arbiter + Kp."""
     from golden.config import preset
     from hdl.kp import KpBlock
 

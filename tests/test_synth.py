@@ -462,7 +462,7 @@ def test_estimate_report_and_skips(monkeypatch):
     assert [r["block"] for r in est["blocks"]] == ["cordic"] and "ghost" in est["skipped"]
     assert est["device"] == "EP2S60F672C3" and est["capacity"]["mult18"] == 144
     r = est["blocks"][0]
-    # README "FPGA resources": the CORDIC's 312 ALUTs / 124 registers, pinned within 10 %
+    # the CORDIC's 312 ALUTs / 124 registers (siftrtl synth --estimate --block cordic), pinned within 10 %
     assert r["aluts"] == pytest.approx(312, rel=0.1) and r["registers"] == pytest.approx(124, rel=0.1)
     assert r["ram_bits"] == 0
     json.dumps(est)
@@ -527,5 +527,5 @@ def test_fmax_proxy_small_block():
     from synth.estimate import fmax_block
 
     f = fmax_block("arbiter", SMALL)
-    # the arbiter runs in kp; README "FPGA resources": 241.7 MHz on the ECP5 proxy, pinned within 10 %
+    # the arbiter runs in kp: 241.7 MHz on the ECP5 proxy (siftrtl synth --fmax --block arbiter), within 10 %
     assert list(f) == ["kp"] and f["kp"] == pytest.approx(241.7, rel=0.1)

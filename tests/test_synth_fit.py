@@ -139,7 +139,7 @@ def test_whole_design_memories():
 
 
 # ------------------------------------------------------------------------------------------ fit
-#: The whole design at --preset vga (README "FPGA resources": 27,541 ALUTs, 126 multipliers) with its memories.
+#: The whole design at --preset vga (an estimate of 27,541 ALUTs, 126 multipliers) with its memories.
 VGA_NEED = {"block": "top", "aluts": 27_541, "registers": 24_000, "mult18": 126, "memory_shapes": VGA_TOP_MEMORIES,
             "m512": 1, "m4k": 429, "mram": 0}
 

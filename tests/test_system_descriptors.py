@@ -63,7 +63,7 @@ def test_dense_frames_exact_and_nothing_dropped(dense_run):
 
 
 def test_dense_frames_sustain_45000_descriptors_per_second(dense_run):
-    """The issue's throughput: at the configured clocks (every one at most 100 MHz) the camera runs at
+    """The throughput goal: at the configured clocks (every one at most 100 MHz) the camera runs at
     30 frames/s and every descriptor of the dense frames comes out, at least 45,000 per second."""
     run, _ = dense_run
     assert max(DEFAULT.clocks.values()) <= 100e6

@@ -48,7 +48,7 @@ written, in which case they are separate events at their true times (outputs do 
 3. stop check (below); the monitors' final values are read here if stopping;
 4. post-edge update for R: a source that is not holding an unaccepted item presents its next item with
    probability ``1 - gap`` (valid and payload then stay put until the item is accepted, the stream rules of
-   Amaranth's ``docs/stdlib/stream.rst``); a sink drives ready with probability ``1 - stall``; during the
+   Amaranth's ``amaranth.lib.stream``); a sink drives ready with probability ``1 - stall``; during the
    first ``Schedule.reset_cycles`` edges of a domain its reset is high and its sources/sinks are idle; evaluate.
 
 At time 0 (before any edge) every domain gets step 4. A sink with an expected count stops accepting

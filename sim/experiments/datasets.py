@@ -7,7 +7,7 @@ The scoring is :mod:`sim.experiments.evaluate`'s. Two sets, never mixed:
   rotations / scalings of :data:`DEV_TRANSFORMS`. Tune only here.
 * **test** -- never looked at while choosing a parameter. Two kinds of pairs, all from data shipped
   inside the scikit-image wheel (``skimage/data``; licences in :data:`TEST_IMAGES` and README
-  "Accuracy"):
+  "Licence"):
 
   1. *synthetic*: ten photographs of content the dev set lacks (texture, text, outdoor, indoor with
      motion blur, low contrast, astronomy, medical, microscopy), each warped by the eight
