@@ -272,27 +272,17 @@ class GaussianFilter(wiring.Component):
             cur = nxt
         return cur
 
-    def elaborate(self, platform):
-        m = Module()
-        w, h = self.width, self.height
-        sbw = self.side_bits
-        o_payload = self.o.payload
-        i_payload = self.i.payload
-
-        phase = Signal(_Phase)
-        # Position (x, y) of the next step; y runs past h-1 during the flush (at most h+4).
-        x = Signal(range(w))
-        y = Signal(range(h + 6))
-
-        skid = Signal(self.o.payload.shape())
-        skid_valid = Signal()
+    def _steps(self, m, phase, skid_valid):
+        """When the pipeline takes a step (``adv``), and the position of that step: ``i.ready``, the
+        flush pacing and the (x, y) counters. Returns ``(adv, cur_x, cur_y)``."""
+        w = self.width
         out_free = Signal()       # the step's output, if any, has a register to go to
         adv = Signal()
         start = Signal()          # this step takes a `first` pixel: position (0, 0)
         m.d.comb += [
             out_free.eq(~skid_valid),
             self.i.ready.eq(out_free & (phase != _Phase.FLUSH)),
-            start.eq(self.i.valid & i_payload.first & (phase != _Phase.FLUSH)),
+            start.eq(self.i.valid & self.i.payload.first & (phase != _Phase.FLUSH)),
         ]
         # Flush pacing: a step in the first flush cycle, then one every flush_pace cycles.
         if self.flush_pace > 1:
@@ -312,6 +302,9 @@ class GaussianFilter(wiring.Component):
             with m.Case(_Phase.FLUSH):
                 m.d.comb += adv.eq(out_free & flush_tick)
 
+        # Position (x, y) of the next step; y runs past h-1 during the flush (at most h+4).
+        x = Signal(range(w))
+        y = Signal(range(self.height + 6))
         cur_x = Signal.like(x)
         cur_y = Signal.like(y)
         m.d.comb += [cur_x.eq(Mux(start, 0, x)), cur_y.eq(Mux(start, 0, y))]
@@ -320,18 +313,13 @@ class GaussianFilter(wiring.Component):
                 m.d.sync += [x.eq(0), y.eq(cur_y + 1)]
             with m.Else():
                 m.d.sync += [x.eq(cur_x + 1), y.eq(cur_y)]
+        return adv, cur_x, cur_y
 
-        taking = Signal()
-        m.d.comb += taking.eq(phase != _Phase.FLUSH)
-        pix = Signal(unsigned(8))
-        side_in = Signal(sbw)
-        # Flush steps feed zeros: they only ever reach border windows (centre-only results).
-        m.d.comb += pix.eq(Mux(taking, i_payload.data, 0))
-        if sbw:
-            m.d.comb += side_in.eq(Mux(taking, Value.cast(i_payload.side), 0))
-
-        # --- what the step at (cur_x, cur_y) means downstream (M0, aligned with the window) ---
-        # The row pass's centre is q = p - 3 (may be on the previous row); the output is c = q - 3w.
+    def _meta(self, m, cur_x, cur_y):
+        """What the step at (cur_x, cur_y) means downstream (M0, aligned with the window): the row pass's
+        centre is q = p - 3 (may be on the previous row); the output is c = q - 3w. Returns
+        ``(layout, value)``."""
+        w, h = self.width, self.height
         meta_layout = data.StructLayout({
             "row_ok": 1,                    # row window of p inside one row
             "xq": range(w),                 # column of q (line buffer address)
@@ -351,6 +339,65 @@ class GaussianFilter(wiring.Component):
             meta_next.eol.eq(xq == w - 1),
             meta_next.last.eq((xq == w - 1) & (yq1 == h + RADIUS)),
         ]
+        return meta_layout, meta_next
+
+    def _line_buffers(self, m, word, rd_addr, wr_addr, adv):
+        """The 6-row delay chain (C0): ``lbk[x]`` is rewritten with ``lb(k-1)[x]`` (``lb0`` with ``word``,
+        the row-pass pixel and its sideband) in the step that reads it. lb0..lb2 also hold the sideband:
+        lb2[x] then holds the centre row's, i.e. that of c. Returns the read data of every line buffer."""
+        rw = 8 + self.row_frac
+        lb_rd = []
+        prev_word = word
+        for k in range(self.line_buffers):
+            wide = self.side_bits if k < RADIUS else 0
+            mem = Memory(shape=unsigned(rw + wide), depth=self.width, init=[])
+            m.submodules[f"lb{k}"] = mem
+            rd = mem.read_port(domain="sync")      # synchronous: a registered memory output
+            wr = mem.write_port()
+            m.d.comb += [
+                rd.addr.eq(rd_addr), rd.en.eq(adv),     # read x_q one step ahead of C0
+                wr.addr.eq(wr_addr), wr.en.eq(adv),
+                wr.data.eq(prev_word[:rw + wide]),
+            ]
+            lb_rd.append(rd.data)
+            prev_word = rd.data
+        return lb_rd
+
+    def _output(self, m, new, new_valid, skid, skid_valid):
+        """Register O (the port) plus a skid register S. The pipeline stops only when S is full, a
+        registered condition: i.ready does not depend on o.ready, so the ready paths of the 18 cascaded
+        filters do not chain combinationally."""
+        with m.If(self.o.valid & self.o.ready):
+            with m.If(skid_valid):
+                m.d.sync += [self.o.payload.eq(skid), skid_valid.eq(0)]     # (adv is low: S was full)
+            with m.Else():
+                m.d.sync += [self.o.payload.eq(new), self.o.valid.eq(new_valid)]
+        with m.Elif(new_valid):
+            with m.If(self.o.valid):
+                m.d.sync += [skid.eq(new), skid_valid.eq(1)]
+            with m.Else():
+                m.d.sync += [self.o.payload.eq(new), self.o.valid.eq(1)]
+
+    def elaborate(self, platform):
+        m = Module()
+        w, h = self.width, self.height
+        sbw = self.side_bits
+        i_payload = self.i.payload
+
+        phase = Signal(_Phase)
+        skid = Signal(self.o.payload.shape())
+        skid_valid = Signal()
+        adv, cur_x, cur_y = self._steps(m, phase, skid_valid)
+
+        taking = Signal()
+        m.d.comb += taking.eq(phase != _Phase.FLUSH)
+        pix = Signal(unsigned(8))
+        side_in = Signal(sbw)
+        # Flush steps feed zeros: they only ever reach border windows (centre-only results).
+        m.d.comb += pix.eq(Mux(taking, i_payload.data, 0))
+        if sbw:
+            m.d.comb += side_in.eq(Mux(taking, Value.cast(i_payload.side), 0))
+        meta_layout, meta_next = self._meta(m, cur_x, cur_y)
 
         # --- row window: 7-pixel shift register, sideband beside its first 4 taps ---
         sr = [Signal(unsigned(8), name=f"sr{j}") for j in range(TAPS)]
@@ -385,25 +432,10 @@ class GaussianFilter(wiring.Component):
             side_c0 = Signal(sbw)
             with m.If(adv):
                 m.d.sync += side_c0.eq(side3)
+        lb_rd = self._line_buffers(m, Cat(rp, side_c0) if sbw else rp, meta3.xq, meta_c0.xq, adv)
 
-        # lb0..lb2 also hold the sideband: lb2[x] then holds the centre row's, i.e. that of c.
-        lb_rd = []
-        prev_word = Cat(rp, side_c0) if sbw else rp
-        for k in range(self.line_buffers):
-            wide = sbw if k < RADIUS else 0
-            mem = Memory(shape=unsigned(rw + wide), depth=w, init=[])
-            m.submodules[f"lb{k}"] = mem
-            rd = mem.read_port(domain="sync")      # synchronous: a registered memory output
-            wr = mem.write_port()
-            m.d.comb += [
-                rd.addr.eq(meta3.xq), rd.en.eq(adv),     # read x_q one step ahead of C0
-                wr.addr.eq(meta_c0.xq), wr.en.eq(adv),
-                wr.data.eq(prev_word[:rw + wide]),
-            ]
-            lb_rd.append(rd.data)
-            prev_word = rd.data
-
-        # Rows y_q, y_q-1, ..., y_q-6; rows without a line buffer have a zero tap and are never read.
+        # --- column pass C1..C3: rows y_q, y_q-1, ..., y_q-6; rows without a line buffer have a zero
+        # tap and are never read.
         col_window = [rp] + [d[:rw] for d in lb_rd] + [None] * (TAPS - 1 - self.line_buffers)
         col_res, *col_fine = self._pass(m, "col", col_window, adv, rf, (0, self.fine) if self.fine else (0,))
         col_centre = self._delay(m, col_window[RADIUS], 3, adv, "col_centre")
@@ -411,9 +443,7 @@ class GaussianFilter(wiring.Component):
         if sbw:
             side7 = self._delay(m, lb_rd[RADIUS - 1][rw:], 3, adv, "side_col")
 
-        # --- output: register O (the port) plus a skid register S ---
-        # The pipeline stops only when S is full, a registered condition: i.ready does not depend on
-        # o.ready, so the ready paths of the 18 cascaded filters do not chain combinationally.
+        # --- output ---
         new = Signal(self.o.payload.shape())
         m.d.comb += [
             new.data.eq(Mux(meta7.col_ok, col_res, self._convert(col_centre, rf, 0))),
@@ -425,17 +455,7 @@ class GaussianFilter(wiring.Component):
             m.d.comb += new.fine.eq(Mux(meta7.col_ok, col_fine[0], self._convert(col_centre, rf, self.fine)))
         if sbw:
             m.d.comb += new.side.eq(side7)
-        new_valid = adv & meta7.emit
-        with m.If(self.o.valid & self.o.ready):
-            with m.If(skid_valid):
-                m.d.sync += [o_payload.eq(skid), skid_valid.eq(0)]     # (adv is low: S was full)
-            with m.Else():
-                m.d.sync += [o_payload.eq(new), self.o.valid.eq(new_valid)]
-        with m.Elif(new_valid):
-            with m.If(self.o.valid):
-                m.d.sync += [skid.eq(new), skid_valid.eq(1)]
-            with m.Else():
-                m.d.sync += [o_payload.eq(new), self.o.valid.eq(1)]
+        self._output(m, new, adv & meta7.emit, skid, skid_valid)
 
         # --- phase ---
         with m.If(adv):
