@@ -1,5 +1,5 @@
 # amaranth: UnusedElaboratable=no
-"""LowestFirstArbiter (hdl/arbiter.py): lowest input first, no starvation, back-pressure honoured."""
+"""LowestFirstArbiter (hdl/kp/arbiter.py): lowest input first, no starvation, back-pressure honoured."""
 
 import random
 

@@ -1,5 +1,5 @@
 # amaranth: UnusedElaboratable=no
-"""Kp RTL (hdl/kp.py) against golden/kp.py under pysim: features equal after sorting, every decision path."""
+"""Kp RTL (hdl/kp/) against golden/kp.py under pysim: features equal after sorting, every decision path."""
 
 import random
 import re

@@ -1,5 +1,5 @@
 # amaranth: UnusedElaboratable=no
-"""DoG->Kp FIFO (hdl/kpfifo.py): exact depth, drops without back-pressure, monitors; and the whole
+"""DoG->Kp FIFO (hdl/kp/fifo.py): exact depth, drops without back-pressure, monitors; and the whole
 FIFOs + arbiter + Kp chain recovering from an overflow (two clock domains, pysim)."""
 
 import time
