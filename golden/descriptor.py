@@ -30,8 +30,9 @@ Choices where the paper is silent (also in docs/design.md "Software descriptor a
   within a point). The histogram is circularly smoothed ``ori_smooth`` = 2 times with [1, 1, 1] / 3
   (Lowe smooths it too; it makes the peak robust to the coarse 10-degree / 5-iteration CORDIC codes).
   "Interpolation among the three highest peaks" is read as Lowe's parabola through the highest bin and
-  its two neighbours: offset ``0.5 (h[k-1] - h[k+1]) / (h[k-1] - 2 h[k] + h[k+1])`` bins. One
-  orientation per feature (the paper keeps only the dominant one; no extra features for secondary peaks).
+  its two neighbours: offset ``0.5 (h[k-1] - h[k+1]) / (h[k-1] - 2 h[k] + h[k+1])`` bins. The paper
+  keeps only the dominant orientation; by default (``ori_peaks`` = 0.8) every other peak of at least 0.8 of
+  the highest gives the feature one more descriptor (Lowe's extra orientations; ``ori_peaks=0``: one).
 * **Descriptor.** The grid is rotated by the dominant orientation theta (image axes, x right, y
   down, the convention of eq. 8): sample (u, v) is read at ``c + s R(theta) (u, v)``. Each sample's
   orientation relative to theta goes into 8 bins of 45 degrees; spatial position into 4x4
