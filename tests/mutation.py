@@ -1,4 +1,4 @@
-"""Mutation testing of the RTL, one block at a time (README "Mutation testing").
+"""Mutation testing of the RTL, one block at a time (docs/testing.md "Mutation testing").
 
     python -m tests.mutation [BLOCK ...] [--out DIR] [--children N] [--every K]
 
@@ -8,7 +8,7 @@ pysim (``pytest -x``: a mutant is killed by its first failing test; every other 
 ``[tool.mutmut]``'s); then ``mutmut run`` and
 ``mutmut results --all true``. ``DIR/summary.json`` and the printed table give, per block, the mutants
 killed, timed out (the test hung: also a detection), survived, and without a covering test. Survivors
-are listed in ``DIR/BLOCK/survivors.txt`` with their diffs (``mutmut show``) for the README's review.
+are listed in ``DIR/BLOCK/survivors.txt`` with their diffs (``mutmut show``) to be read.
 
 ``--every K`` (2, 5 or 10) runs a systematic sample: the mutants whose number is a multiple of K (by
 its last digit), for blocks too large to run whole in the time at hand; the summary says so.
@@ -59,7 +59,7 @@ BLOCKS = {
     "gauss": (["hdl/dog/gauss.py"], ["tests/test_hdl_dog.py", "-k", "filter"]),
     "cascade": (["hdl/dog/cascade.py"], ["tests/test_hdl_dog.py", "-k", "dog_block or decimator or subtractor"]),
     "kp": (["hdl/kp/core.py", "hdl/kp/refine.py", "hdl/kp/extremum.py"], ["tests/test_hdl_kp.py"]),
-    # the descriptor engine's control and windows (README "Mutation testing": sampled by tenths)
+    # the descriptor engine's control and windows (sampled by tenths: tests/mutation/descriptor.json)
     "descriptor": (["hdl/descriptor/engine.py", "hdl/descriptor/window.py"],
                    ["tests/test_hdl_descriptor_engine.py"]),
     "peaks": (["hdl/descriptor/peaks.py"], ["tests/test_hdl_descriptor_peaks.py", "-k", "not verilator"]),
