@@ -79,6 +79,9 @@ def test_build_reports_in_the_cache_get_no_out_option(tmp_path, monkeypatch):
     p = _write(tmp_path / "build" / "0123abcd" / "report.json", build_report())
     cmd, stored = res.command_of("build", json.loads(p.read_text()), str(p))
     assert cmd == "siftrtl build --board ulx3s-85 --block kp --seed 3 --place-only" and not stored
+    assert "build cache entry" in res.render(res.load_report(p))
+    assert "build cache entry" not in res.render(res.load_report(_write(tmp_path / "b" / "report.json",
+                                                                        build_report())))
 
 
 def test_configuration_options_are_rebuilt():
@@ -100,6 +103,14 @@ def test_synth_estimate_tables(tmp_path, capsys):
             in out)
     assert "| kpfifo | 1,234 (2.5 %) | 567 (1.2 %) | 8,192 (0.3 %) | 0 | 2 | 0 | 0 (0.0 %) |" in out
     assert "| EP2S60F672C3 | 1,234/48,352 | 2/255 | yes |" in out and "Smallest Stratix II that holds it" in out
+    e = estimate_report()
+    e["blocks"].append(dict(e["blocks"][0], block="top"))
+    e["total"] = dict(e["blocks"][0], block="top", aluts=2000)
+    e["fit"]["devices"][0]["resources"]["io"] = {"used": 900, "available": 492, "fits": True, "virtual_pins": True}
+    _write(d / "estimate.json", e)
+    rc, out, _ = _run(capsys, ["results", str(d)])
+    assert "### `siftrtl synth --estimate --no-plan --set width=640" in out
+    assert "| **total** (top) | 2,000 (2.5 %) |" in out and "| 900/492 (virtual pins) | yes |" in out
 
 
 def test_reproduce_section_demotes_the_reports_own_headings(tmp_path, capsys, monkeypatch):

@@ -267,7 +267,7 @@ def _synth_tables(r: dict) -> list[str]:
          "|---|---:|---:|---:|---:|---:|---:|---:|" + ("---|" if fmax else "")]
     rows = list(r["blocks"])
     if r.get("total") is not None and len(rows) > 1:
-        rows.append(dict(r["total"], block="**total**"))
+        rows.append(dict(r["total"], block=f"**total** ({r['total']['block']})"))
     for b in rows:
         p = b["pct"]
         line = (f"| {b['block']} | {b['aluts']:,} ({p['aluts']:.1f} %) | {b['registers']:,} ({p['registers']:.1f} %) "
@@ -285,9 +285,11 @@ def _synth_tables(r: dict) -> list[str]:
         L += ["", "| device | " + " | ".join(res) + " | fits |", "|---|" + "---:|" * len(res) + "---|"]
         for d in fit["devices"]:
             cells = [f"{d['resources'][k]['used']:,g}/{d['resources'][k]['available']:,}"
-                     + ("" if d["resources"][k]["fits"] else " !") for k in res]
+                     + ("" if d["resources"][k]["fits"] else " !")
+                     + (" (virtual pins)" if d["resources"][k].get("virtual_pins") else "") for k in res]
             L.append(f"| {d['device']} | " + " | ".join(cells) + f" | {'yes' if d['fits'] else 'no'} |")
-        L += ["", f"Smallest Stratix II that holds it: {fit.get('smallest') or 'none'}."]
+        L += ["", f"Smallest Stratix II that holds it: {fit.get('smallest') or 'none'} (used/available; ! = over; "
+                  "virtual pins: the ports beyond the package's user I/O)."]
     return L
 
 
@@ -329,9 +331,13 @@ def render(reports: list[tuple[str, str, dict]], regenerate: str | None = None) 
             except (KeyError, IndexError, TypeError, ValueError, AttributeError, StopIteration) as e:
                 raise UserError(f"{path}: not a complete siftrtl {kind} report ({type(e).__name__}: {e})") from None
             heads.append(cmd)
+            cached = kind == "build" and not _out_args(kind, path)
             body += ["", f"### `{cmd}`", "",
                      f"Report `{_show(path)}`" + ("" if stored else "; the report stores no command line, this one is "
-                                           "rebuilt from what it records") + ".", "", *tables]
+                                           "rebuilt from what it records") + "."
+                     + (" It is a build cache entry, named by the design's and tools' hash: the command finds it "
+                        "again for the same design (and writes it to its `--out` too); other code gets another."
+                        if cached else ""), "", *tables]
     top = ["# Results", "", "Made by `siftrtl results` from the JSON reports below; do not edit it by hand. "
            "To regenerate it, run the commands that made the reports, then the last one:", "", "```sh",
            *dict.fromkeys(heads)] + ([regenerate] if regenerate else []) + ["```"]
