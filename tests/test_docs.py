@@ -43,7 +43,7 @@ PENDING = {
     ("tests/test_function_length.py", "(issue 32)"),
 }
 #: Documents a parallel change is writing: a link to one is checked once it exists.
-PENDING_DOCS = {"docs/results.md"}
+PENDING_DOCS: set[str] = set()
 
 
 def _rel(p: Path) -> str:
