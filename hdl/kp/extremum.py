@@ -45,8 +45,8 @@ class Extreme(wiring.Component):
     ``window[3*dy + dx]``: the ``dog_count`` DoG values of pixel (x+dx-1, y+dy-1); ``mask[s]`` is 1 when
     scale ``s`` (1..dog_count-2) of the centre is greater than all 26 neighbours (or, with signed DoG,
     smaller than all of them; ties with earlier neighbours allowed when ``cfg.extremum_tiebreak``, as
-    golden) and ``|D| >= cfg.extremum_threshold_lsb``. Combinational:
-    78 comparisons per scale pair direction, all in parallel.
+    golden) and ``|D| >= cfg.extremum_threshold_lsb``. Combinational: 26 comparisons per middle scale and
+    direction (greater / smaller), all in parallel.
     """
 
     def __init__(self, cfg):

@@ -1,7 +1,8 @@
 """The location-refinement arithmetic of the Kp block (III-B eq. 4-7, IV-C3): exact integer derivatives
 (:class:`Derivatives`), the static schedules of the three shared multipliers (:data:`SOLVE_PROGRAM`,
 :data:`CHECK_PROGRAM`) and the worst-case bound of every intermediate (:func:`kp_widths`), bit-exact with
-:mod:`golden.kp`. :mod:`hdl.kp.core` sequences them.
+:mod:`golden.kp`. :class:`~hdl.kp.multipliers.SharedMultipliers` runs the schedules; :mod:`hdl.kp.core`
+sequences it all.
 """
 
 from __future__ import annotations
