@@ -51,7 +51,8 @@ cannot change what is computed, only when.
   rounded ``(v + 2**(d-1)) >> d``).
 * Registered multiplier outputs (R1/C1 and R3/C3) and synchronous (registered) memory read ports,
   as Stratix II M4K blocks need. Memory: 6 line buffers of ``w`` x ``8 + row_frac`` bits, plus
-  ``3*w`` x the sideband width; at 320 wide and 8-bit rows, 15360 bits, one 512x8 M4K block per line buffer. A
+  ``3*w`` x the sideband width; at 320 wide: 23,040 bits with the default 12-bit rows (``row_frac_bits``
+  4), 15,360 with the paper's 8-bit rows (one 512x8 M4K block per line buffer). A
   kernel with end taps 0 (``0 1 40 144 40 1 0``) never multiplies row y-6, so it gets 5 line
   buffers, and ``0 0 2 13 2 0 0`` gets 4: the "0 costs nothing" of IV-C1 applied to memory too.
 
