@@ -1,4 +1,4 @@
-"""Descriptor normaliser: 128 raw histogram values in, 128 descriptor bytes out (issue 16).
+"""Descriptor normaliser: 128 raw histogram values in, 128 descriptor bytes out.
 
 Bit-exact implementation of :func:`golden.descriptor_int.normalise` (its module docstring defines every
 format): block floating point (``e = max(0, bitlen(max) - 20)``, ``h >> e``), ``S = sum h^2``, ``n =
@@ -327,31 +327,7 @@ class Normaliser(wiring.Component):
         wbank = Signal(range(nb))
         rbank = Signal(range(nb))
 
-        # ---- input: values into the free bank, OR of the exponent bits ----
-        wr = Signal(range(n + 1))           # n: the descriptor is longer than n, drop until last
-        orr = Signal(VALUE_BITS - HIST_BITS)
-        value = self.i.payload.value
-        keep = Signal()
-        top = Signal(VALUE_BITS - HIST_BITS)
-        m.d.comb += [
-            self.i.ready.eq(~Array(full)[wbank]),
-            keep.eq(wr != n),
-            top.eq(Mux(keep, orr | value[HIST_BITS:], orr)),
-            wp.addr.eq(wbank * n + wr),
-            wp.data.eq(value),
-            wp.en.eq(self.i.valid & self.i.ready & keep),
-        ]
-        e_in = _bit_length(m, top, "e_in")
-        with m.If(self.i.valid & self.i.ready):
-            with m.If(keep):
-                m.d.sync += [wr.eq(wr + 1), orr.eq(top)]
-            with m.If(self.i.payload.last):
-                m.d.sync += [wr.eq(0), orr.eq(0)]
-                for b in range(nb):
-                    with m.If(wbank == b):
-                        m.d.sync += [full[b].eq(1), ebank[b].eq(e_in)]
-                if nb > 1:
-                    m.d.sync += wbank.eq(~wbank)
+        wr = self._input(m, wp, full, ebank, wbank)
 
         # ---- read pipeline ----
         adv = Signal()                      # every pipeline register advances (o empty or being taken)
@@ -472,3 +448,33 @@ class Normaliser(wiring.Component):
 
         m.d.comb += self.busy.eq((wr != 0) | Cat(*full).any() | ~fsm.ongoing("IDLE"))
         return m
+
+    def _input(self, m, wp, full, ebank, wbank):
+        """Values into the free bank ``wbank`` (through ``wp``), the OR of their exponent bits into its
+        ``ebank`` when the last comes; ``full`` set."""
+        n, nb = self.values, self.banks
+        wr = Signal(range(n + 1))           # n: the descriptor is longer than n, drop until last
+        orr = Signal(VALUE_BITS - HIST_BITS)
+        value = self.i.payload.value
+        keep = Signal()
+        top = Signal(VALUE_BITS - HIST_BITS)
+        m.d.comb += [
+            self.i.ready.eq(~Array(full)[wbank]),
+            keep.eq(wr != n),
+            top.eq(Mux(keep, orr | value[HIST_BITS:], orr)),
+            wp.addr.eq(wbank * n + wr),
+            wp.data.eq(value),
+            wp.en.eq(self.i.valid & self.i.ready & keep),
+        ]
+        e_in = _bit_length(m, top, "e_in")
+        with m.If(self.i.valid & self.i.ready):
+            with m.If(keep):
+                m.d.sync += [wr.eq(wr + 1), orr.eq(top)]
+            with m.If(self.i.payload.last):
+                m.d.sync += [wr.eq(0), orr.eq(0)]
+                for b in range(nb):
+                    with m.If(wbank == b):
+                        m.d.sync += [full[b].eq(1), ebank[b].eq(e_in)]
+                if nb > 1:
+                    m.d.sync += wbank.eq(~wbank)
+        return wr

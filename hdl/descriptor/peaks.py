@@ -168,37 +168,7 @@ class PeakFinder(wiring.Component):
             m.d.comb += smooth.eq(Mux(cnt == 0, left, prev) + mid + Mux(last_bin, save0, right))
             npass = Signal(range(P))
 
-        # ---- divider operands from the taps (valid at a maximum: l, r <= m)
-        D = Signal(w + 1)
-        m.d.comb += D.eq(2 * mid - left - right)
-        diff = Signal(signed(w + 1))       # N = r - l
-        neg = Signal()
-        absn = Signal(w)
-        m.d.comb += [diff.eq(right - left), neg.eq(diff < 0), absn.eq(Mux(neg, -diff, diff))]
-        num0 = Signal(w + DIV_STEPS + 1)   # 256 |N| + D
-        m.d.comb += num0.eq((absn << DIV_STEPS) + D)
-
-        dd = Signal(w + 1)                 # D; the divisor is 2 D
-        rem = Signal(w + 2)                # < 2 D
-        nlow = Signal(DIV_STEPS)           # numerator bits still to shift in
-        q = Signal(DIV_STEPS)
-        dsign = Signal()
-        dzero = Signal()
-        step = Signal(range(DIV_STEPS))
-
-        def load_divider():
-            m.d.sync += [dd.eq(D), rem.eq(num0 >> DIV_STEPS), nlow.eq(num0[:DIV_STEPS]), dsign.eq(neg),
-                         dzero.eq(D == 0), step.eq(0)]
-
-        trial = Signal(w + 3)
-        ge = Signal()
-        m.d.comb += [trial.eq((rem << 1) | nlow[-1]), ge.eq(trial >= (dd << 1))]
-
-        def divide_step(then):
-            m.d.sync += [rem.eq(Mux(ge, trial - (dd << 1), trial)), nlow.eq(nlow << 1),
-                         q.eq((q << 1) | ge), step.eq(step + 1)]
-            with m.If(step == DIV_STEPS - 1):
-                m.next = then
+        load_divider, divide_step, q, dsign, dzero = self._divider(m, left, mid, right)
 
         # ---- the angle of the quotient at bin k_sel
         best = Signal(w)
@@ -302,3 +272,41 @@ class PeakFinder(wiring.Component):
                             m.next = "SCAN2"
         m.d.comb += self.busy.eq(~fsm.ongoing("LOAD") | (cnt != 0) | o.valid)
         return m
+
+    def _divider(self, m, left, mid, right):
+        """The parabola's offset ``|N| / 2 D`` (``N = r - l``, ``D = 2 m - l - r``; valid at a maximum, l, r <= m)
+        by restoring division, one quotient bit a cycle: ``(load_divider(), divide_step(then), q, dsign,
+        dzero)``."""
+        w = self.value_bits
+        D = Signal(w + 1)
+        m.d.comb += D.eq(2 * mid - left - right)
+        diff = Signal(signed(w + 1))       # N = r - l
+        neg = Signal()
+        absn = Signal(w)
+        m.d.comb += [diff.eq(right - left), neg.eq(diff < 0), absn.eq(Mux(neg, -diff, diff))]
+        num0 = Signal(w + DIV_STEPS + 1)   # 256 |N| + D
+        m.d.comb += num0.eq((absn << DIV_STEPS) + D)
+
+        dd = Signal(w + 1)                 # D; the divisor is 2 D
+        rem = Signal(w + 2)                # < 2 D
+        nlow = Signal(DIV_STEPS)           # numerator bits still to shift in
+        q = Signal(DIV_STEPS)
+        dsign = Signal()
+        dzero = Signal()
+        step = Signal(range(DIV_STEPS))
+
+        def load_divider():
+            m.d.sync += [dd.eq(D), rem.eq(num0 >> DIV_STEPS), nlow.eq(num0[:DIV_STEPS]), dsign.eq(neg),
+                         dzero.eq(D == 0), step.eq(0)]
+
+        trial = Signal(w + 3)
+        ge = Signal()
+        m.d.comb += [trial.eq((rem << 1) | nlow[-1]), ge.eq(trial >= (dd << 1))]
+
+        def divide_step(then):
+            m.d.sync += [rem.eq(Mux(ge, trial - (dd << 1), trial)), nlow.eq(nlow << 1),
+                         q.eq((q << 1) | ge), step.eq(step + 1)]
+            with m.If(step == DIV_STEPS - 1):
+                m.next = then
+
+        return load_divider, divide_step, q, dsign, dzero

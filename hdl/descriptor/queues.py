@@ -1,0 +1,132 @@
+"""The descriptor engine's feature queues and the scheduler's choice among their heads.
+
+Each feature goes to its octave's queue (``cfg.desc_queue_depth``; full: dropped, counted, sticky
+``overflow``); ``features.ready`` is always 1, features never wait on the engine. Of the heads, the
+lowest octave whose head is *ready* or *late* is chosen (as the DoG->Kp arbiter favours octave 0):
+
+* *ready*: its frame has begun in the octave's window and every row its region can reach, rows ``y -
+  pad .. y + pad`` clipped to the image, is complete;
+* *late*: its oldest row is about to leave the window's ring (fewer than ``cfg.desc_guard_rows`` rows
+  of margin); the engine drops it.
+
+The window's state comes in on ``win`` (:func:`window_state_signature`, one per octave); the chosen
+head, its octave, its frame's base row and its oldest row's ring index (``low``) go out, and ``pop``
+takes it.
+
+The flags are registered (their row arithmetic stays out of the queues' read enables): a head is
+offered the cycle after it became ready or late, and after a ``pop`` no head is offered for a cycle,
+while the flags catch up with the next one.
+"""
+
+from __future__ import annotations
+
+from amaranth.hdl import Array, Cat, Module, Mux, Signal, signed
+from amaranth.lib import data, fifo, stream, wiring
+from amaranth.lib.wiring import In, Out
+
+from ..layouts import desc_status_layout, tagged_feature_layout
+from .window import ROW_BITS
+
+__all__ = ["FeatureQueues", "queue_stats_layout", "sat_inc", "window_state_signature"]
+
+
+def window_state_signature():
+    """What the scheduler reads of an :class:`~.window.OctaveWindow` (its ports of the same names)."""
+    return wiring.Signature({"rows": Out(ROW_BITS), "frames": Out(8), "begun": Out(1),
+                             "row_in_frame": Out(ROW_BITS), "base": Out(ROW_BITS).array(4)})
+
+
+def queue_stats_layout(cfg) -> data.StructLayout:
+    """The queues' members of :func:`hdl.layouts.desc_status_layout`."""
+    st = desc_status_layout(cfg)
+    return data.StructLayout({k: st.members[k] for k in ("features", "dropped_full", "overflow", "queue_max")})
+
+
+def sat_inc(x):
+    """``x + 1``, saturating at its largest value."""
+    w = len(x)
+    return Mux(x == (1 << w) - 1, x, x + 1)
+
+
+class FeatureQueues(wiring.Component):
+    """See the module docstring. ``pad``: the region's reach in rows (:func:`golden.descriptor_int.tables`)."""
+
+    def __init__(self, cfg, pad: int):
+        self.cfg, self.pad = cfg, pad
+        self.flay = flay = tagged_feature_layout(cfg)
+        n = cfg.octaves
+        super().__init__({
+            "features": In(stream.Signature(flay)),
+            "win": In(window_state_signature()).array(n),
+            "head": Out(flay),
+            "octave": Out(range(max(2, n))),
+            "base": Out(ROW_BITS),
+            "low": Out(ROW_BITS),
+            "ready": Out(1),
+            "late": Out(1),
+            "pop": In(1),
+            "pending": Out(1),
+            "stats": Out(queue_stats_layout(cfg)),
+        })
+
+    def elaborate(self, platform):
+        cfg, n = self.cfg, self.cfg.octaves
+        m = Module()
+        qs = []
+        fin, st = self.features, self.stats
+        m.d.comb += fin.ready.eq(1)
+        for o in range(n):
+            q = fifo.SyncFIFOBuffered(width=self.flay.size, depth=cfg.desc_queue_depth)
+            m.submodules[f"queue{o}"] = q
+            qs.append(q)
+            m.d.comb += [q.w_data.eq(fin.payload.as_value()), q.w_en.eq(fin.valid & (fin.p.feature.octave == o))]
+            with m.If(q.level > st.queue_max[o]):
+                m.d.sync += st.queue_max[o].eq(q.level)
+        with m.If(fin.valid):
+            with m.If(Array(q.w_rdy for q in qs)[fin.p.feature.octave]):
+                m.d.sync += st.features.eq(sat_inc(st.features))
+            with m.Else():
+                m.d.sync += [st.dropped_full.eq(sat_inc(st.dropped_full)), st.overflow.eq(1)]
+
+        heads = [data.View(self.flay, q.r_data) for q in qs]
+        ready, late, base, low = zip(*(self._head_state(m, o, q, h, self.win[o])
+                                       for o, (q, h) in enumerate(zip(qs, heads))))
+        ready_r, late_r = Signal(n), Signal(n)
+        stale = Signal()                    # a head was taken last cycle: the flags are the old head's
+        m.d.sync += [ready_r.eq(Cat(*ready)), late_r.eq(Cat(*late)), stale.eq(self.pop)]
+        ready = [ready_r[o] & ~stale for o in range(n)]
+        late = [late_r[o] & ~stale for o in range(n)]
+        for o in reversed(range(n)):
+            with m.If(ready[o] | late[o]):
+                m.d.comb += self.octave.eq(o)
+        pick = self.octave
+        m.d.comb += [self.ready.eq(Array(ready)[pick]), self.late.eq(Array(late)[pick]),
+                     self.head.eq(Array(h.as_value() for h in heads)[pick]),
+                     self.base.eq(Array(base)[pick]), self.low.eq(Array(low)[pick]),
+                     self.pending.eq(Cat(*(q.r_rdy for q in qs)).any())]
+        for o, q in enumerate(qs):
+            m.d.comb += q.r_en.eq(self.pop & (pick == o))
+        return m
+
+    def _head_state(self, m, o, q, h, w):
+        """``(ready, late, base, low)`` of octave ``o``'s head ``h`` (module docstring)."""
+        cfg, P = self.cfg, self.pad
+        _, H = cfg.octave_size(o)
+        f = h.frame
+        cur = Signal(8, name=f"cur{o}")
+        dist = Signal(8, name=f"dist{o}")
+        m.d.comb += [cur.eq(w.frames - 1), dist.eq(cur - f)]
+        started = w.begun & ~dist[7]                    # frame f began (current or older)
+        older = started & (dist != 0)
+        y = h.feature.y
+        need = Signal(ROW_BITS, name=f"need{o}")
+        m.d.comb += need.eq(Mux(y + P >= H - 1, H - 1, y + P) + 1)
+        rows_ok = older | (w.row_in_frame >= need)
+        low = Signal(ROW_BITS, name=f"low{o}")
+        bse = Signal(ROW_BITS, name=f"base{o}")
+        m.d.comb += [bse.eq(Array(w.base)[f[:2]]), low.eq(bse + Mux(y >= P, y - P, 0))]
+        age = Signal(signed(ROW_BITS), name=f"age{o}")
+        m.d.comb += age.eq(w.rows - low)
+        late = q.r_rdy & started & (age >= cfg.desc_window_rows - cfg.desc_guard_rows)
+        ready = q.r_rdy & started & rows_ok & ~late
+        return ready, late, bse, low
