@@ -60,8 +60,9 @@ BLOCKS = {
     "cascade": (["hdl/dog/cascade.py"], ["tests/test_hdl_dog.py", "-k", "dog_block or decimator or subtractor"]),
     "kp": (["hdl/kp/core.py", "hdl/kp/refine.py", "hdl/kp/extremum.py"], ["tests/test_hdl_kp.py"]),
     # the descriptor engine's control and windows (sampled by tenths: tests/mutation/descriptor.json)
-    "descriptor": (["hdl/descriptor/engine.py", "hdl/descriptor/window.py"],
-                   ["tests/test_hdl_descriptor_engine.py"]),
+    "descriptor": (["hdl/descriptor/engine.py", "hdl/descriptor/window.py", "hdl/descriptor/queues.py",
+                    "hdl/descriptor/sampler.py", "hdl/descriptor/accumulators.py", "hdl/descriptor/tables.py"],
+                   ["tests/test_hdl_descriptor_engine.py", "tests/test_hdl_descriptor_parts.py"]),
     "peaks": (["hdl/descriptor/peaks.py"], ["tests/test_hdl_descriptor_peaks.py", "-k", "not verilator"]),
     "normalise": (["hdl/descriptor/normalise.py"], ["tests/test_hdl_descriptor_normalise.py", "-k", "not verilator"]),
 }
