@@ -8,6 +8,7 @@ the bitstream anyway), 2 for a user mistake.
 
 from __future__ import annotations
 
+import shlex
 import sys
 
 from hdl.top import SiftTop, port_domains
@@ -89,8 +90,9 @@ def cmd_build(args) -> int:
     cfg = config_from_args(args)
     component, clocks, domains, name = _design(args, cfg)
     clocks = _clock_overrides(args.clock, clocks)
-    extra = {"preset": args.preset or "default", "descriptors": bool(args.descriptors), "block": args.block,
-             "config": cfg.summary()}
+    extra = {"command": shlex.join(["siftrtl", *sys.argv[1:]]), "preset": args.preset or "default",
+             "descriptors": bool(args.descriptors), "block": args.block, "router": args.router,
+             "clocks_mhz": {d: f / 1e6 for d, f in clocks.items()}, "config": cfg.summary()}
     with BlockProgress(["build"], desc="build") as progress:
         progress(name)
         res = build(component, clocks, board=args.board, out=args.out, seed=args.seed, design=name,
