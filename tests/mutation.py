@@ -58,7 +58,8 @@ BLOCKS = {
                 "test_cordic_bank_keeps_order_and_values", "-k", "not exhaustive and not verilator"]),
     "gauss": (["hdl/dog/gauss.py"], ["tests/test_hdl_dog.py", "-k", "filter"]),
     "cascade": (["hdl/dog/cascade.py"], ["tests/test_hdl_dog.py", "-k", "dog_block or decimator or subtractor"]),
-    "kp": (["hdl/kp/core.py", "hdl/kp/refine.py", "hdl/kp/extremum.py"], ["tests/test_hdl_kp.py"]),
+    "kp": (["hdl/kp/core.py", "hdl/kp/refine.py", "hdl/kp/extremum.py", "hdl/kp/rowstore.py", "hdl/kp/multipliers.py",
+            "hdl/kp/divider.py", "hdl/kp/counters.py"], ["tests/test_hdl_kp.py", "tests/test_hdl_kp_parts.py"]),
     # the descriptor engine's control and windows (sampled by tenths: tests/mutation/descriptor.json)
     "descriptor": (["hdl/descriptor/engine.py", "hdl/descriptor/window.py", "hdl/descriptor/queues.py",
                     "hdl/descriptor/sampler.py", "hdl/descriptor/accumulators.py", "hdl/descriptor/tables.py"],

@@ -38,7 +38,6 @@ README_MAX_LINES = 300
 #: Lines in files that parallel changes own, still to be retargeted there: ``(path, text)``. Each is
 #: exempt from the checks below only while that text is in that file; remove an entry once it is fixed.
 PENDING = {
-    ("tests/test_function_length.py", "(issue 32)"),
 }
 #: Documents a parallel change is writing: a link to one is checked once it exists.
 PENDING_DOCS: set[str] = set()

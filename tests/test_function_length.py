@@ -1,4 +1,4 @@
-"""No function in hdl/ is longer than :data:`LIMIT` lines (issue 32): a longer ``elaborate`` is split into
+"""No function in hdl/ is longer than :data:`LIMIT` lines: a longer ``elaborate`` is split into
 named components or helper methods. Measured with :mod:`ast`, from the ``def`` line (decorators not
 counted) to the function's last line, nested functions included in their parent's length and checked
 on their own as well."""
@@ -10,12 +10,8 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 HDL = ROOT / "hdl"
 LIMIT = 150
 
-#: Files still over the limit, being split (issue 32): remove each one from here once it is.
-ALLOWED = {
-    "hdl/descriptor/engine.py",      # being split
-    "hdl/descriptor/normalise.py",   # being split
-    "hdl/descriptor/peaks.py",       # being split
-}
+#: Files allowed over the limit (none).
+ALLOWED: set[str] = set()
 
 
 def long_functions(path: pathlib.Path, limit: int = LIMIT) -> list[tuple[str, int, int]]:

@@ -263,8 +263,8 @@ def test_cycle_model_and_storage_literals():
 
 @pytest.mark.parametrize("dy,dx", [(-1, -1), (-1, 1), (1, -1), (1, 1)])
 def test_one_neighbour_decides(dy, dx):
-    """A peak beaten only by one diagonal neighbour in its own scale (the window pixel read ahead in IDLE
-    among them): that neighbour is the extremum, the peak a non-candidate, as golden says."""
+    """A peak beaten only by one diagonal neighbour in its own scale (each of the four corners of the
+    window in turn): that neighbour is the extremum, the peak a non-candidate, as golden says."""
     d = np.zeros((PATH_CFG.dog_count, 24, 24), np.int16)
     for y0, x0 in ((9, 9), (14, 15)):
         d[2, y0, x0] = 40
