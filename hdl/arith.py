@@ -36,8 +36,8 @@ def _tree(terms):
 
 
 def const_mul(value, c: int) -> Value:
-    """``value * c`` (``value`` unsigned, ``c`` a constant >= 0) as shifts and adds; assign it to a signal
-    wide enough for the product (the expression may carry a sign bit of its own)."""
+    """``value * c`` (``value`` signed or unsigned, ``c`` a constant >= 0) as shifts and adds; assign it to
+    a signal wide enough for the product (the expression may carry a sign bit of its own)."""
     value = Value.cast(value)
     digits = csd_digits(c)
     if not digits:

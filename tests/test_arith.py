@@ -3,7 +3,7 @@
 import random
 
 import pytest
-from amaranth.hdl import Module, Signal, unsigned
+from amaranth.hdl import Module, Signal, signed, unsigned
 from amaranth.sim import Simulator
 
 from hdl.arith import const_mul, csd_digits
@@ -34,6 +34,26 @@ def test_const_mul_equals_the_product():
             for o, c in zip(outs, consts):
                 if ctx.get(o) != v * c:
                     bad.append((v, c, ctx.get(o)))
+
+    sim = Simulator(m)
+    sim.add_testbench(bench)
+    sim.run()
+    assert not bad, bad[:5]
+
+
+def test_const_mul_of_a_signed_value():
+    """A signed operand (the sampler's grid origin: ``15 (B - A)``): exact for negative values too."""
+    consts = [0, 1, 3, 15, 40503]
+    x = Signal(signed(12))
+    outs = [Signal(signed(13 + max(1, c.bit_length())), name=f"q{i}") for i, c in enumerate(consts)]
+    m = Module()
+    m.d.comb += [o.eq(const_mul(x, c)) for o, c in zip(outs, consts)]
+    bad = []
+
+    async def bench(ctx):
+        for v in (-2048, -1, 0, 1, 2047, -1234, 777):
+            ctx.set(x, v)
+            bad.extend((v, c, ctx.get(o)) for o, c in zip(outs, consts) if ctx.get(o) != v * c)
 
     sim = Simulator(m)
     sim.add_testbench(bench)

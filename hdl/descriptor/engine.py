@@ -32,12 +32,13 @@ its OriMag input is produced)::
   descriptor's bytes with its feature and angle on ``o``.
 
 Cycles (:func:`sampling_pass_cycles`, :func:`descriptor_pass_cycles`, :func:`feature_cycles`; measured
-by ``status`` and checked by tests/test_hdl_descriptor_engine.py): one descriptor pass takes ``3 + 256
-+ 10 + 128 = 397`` (angle to A, B and the grid's start, the samples, the pipeline's drain, the 128 sums
-handed over) when the normaliser takes them at once; a feature with ``k`` orientations reads ``3 + 256
-+ 8 + 36 + (PeakFinder's cycles - 36) + 397 k`` = 853 for one in ``status`` (one cycle fewer than the
-engine spends on it, see :func:`hdl.layouts.desc_status_layout`; the peak finder's further angles are
-ready before they are asked for), more when the normaliser or the output makes it wait.
+by ``status`` and checked by tests/test_hdl_descriptor_engine.py): one descriptor pass takes ``5 + 256
++ 10 + 128 = 399`` (sin and cos of its angle, A and B, the grid's start and origin, the samples, the
+pipeline's drain, the 128 sums handed over) when the normaliser takes them at once; a feature with
+``k`` orientations reads ``4 + 256 + 8 + 36 + (PeakFinder's cycles - 36) + 399 k`` = 856 for one in
+``status`` (one cycle fewer than the engine spends on it, see :func:`hdl.layouts.desc_status_layout`;
+the peak finder's further angles are ready before they are asked for), more when the normaliser or the
+output makes it wait.
 """
 
 from __future__ import annotations
@@ -69,23 +70,31 @@ DRAIN_CYCLES = 10
 ORI_DRAIN_CYCLES = DRAIN_CYCLES - 2
 
 #: Cycles from an angle to its sin and cos (:class:`~.tables.TrigRom`).
-TRIG_LATENCY = 1
+TRIG_LATENCY = 2
+#: Cycles from the sampler's ``start`` to its first sample (:class:`~.sampler.Sampler`: start, origin).
+START_CYCLES = 2
+#: Set-up cycles before the grid: the orientation pass's (the feature's centre, its step ``s``, the
+#: start) and a descriptor pass's (sin and cos of its angle, ``A`` and ``B``, the start).
+ORI_SETUP_CYCLES = 2 + START_CYCLES
+DESC_SETUP_CYCLES = TRIG_LATENCY + 1 + START_CYCLES
 
 
 def sampling_pass_cycles(params=DEFAULT_PARAMS, *, orientation: bool = False) -> int:
     """Cycles of one pass of the sampler over the grid (set-up, the samples, the pipeline's drain):
-    269 at the default (``orientation``: the orientation pass, 267); a descriptor pass is this and its 128
+    271 at the default (``orientation``: the orientation pass, 268); a descriptor pass is this and its 128
     sums."""
-    return 3 + params.region ** 2 + (ORI_DRAIN_CYCLES if orientation else DRAIN_CYCLES)
+    if orientation:
+        return ORI_SETUP_CYCLES + params.region ** 2 + ORI_DRAIN_CYCLES
+    return DESC_SETUP_CYCLES + params.region ** 2 + DRAIN_CYCLES
 
 
 def descriptor_pass_cycles(params=DEFAULT_PARAMS) -> int:
-    """Cycles of one descriptor pass with nothing waiting (module docstring): 397 at the default."""
+    """Cycles of one descriptor pass with nothing waiting (module docstring): 399 at the default."""
     return sampling_pass_cycles(params) + params.subregions ** 2 * params.desc_bins
 
 
 def feature_cycles(cfg, params=DEFAULT_PARAMS, orientations: int = 1) -> int:
-    """What ``status`` reads for one feature with ``orientations`` orientations and nothing waiting: 853
+    """What ``status`` reads for one feature with ``orientations`` orientations and nothing waiting: 856
     for one (the engine works on it one cycle more: :func:`hdl.layouts.desc_status_layout`)."""
     return (sampling_pass_cycles(params, orientation=True) + cfg.ori_bins + (peak_cycles(cfg, params) - cfg.ori_bins)
             + orientations * descriptor_pass_cycles(params))

@@ -11,7 +11,7 @@ lowest octave whose head is *ready* or *late* is chosen (as the DoG->Kp arbiter 
 
 The window's state comes in on ``win`` (:func:`window_state_signature`, one per octave); the chosen
 head, its octave, its frame's base row and its oldest row's ring index (``low``) go out, and ``pop``
-takes it.
+takes it. Each queue is a FIFO and a head register after it.
 
 The flags are registered (their row arithmetic stays out of the queues' read enables): a head is
 offered the cycle after it became ready or late, and after a ``pop`` no head is offered for a cycle,
@@ -70,27 +70,18 @@ class FeatureQueues(wiring.Component):
         })
 
     def elaborate(self, platform):
-        cfg, n = self.cfg, self.cfg.octaves
+        n = self.cfg.octaves
         m = Module()
-        qs = []
         fin, st = self.features, self.stats
         m.d.comb += fin.ready.eq(1)
-        for o in range(n):
-            q = fifo.SyncFIFOBuffered(width=self.flay.size, depth=cfg.desc_queue_depth)
-            m.submodules[f"queue{o}"] = q
-            qs.append(q)
-            m.d.comb += [q.w_data.eq(fin.payload.as_value()), q.w_en.eq(fin.valid & (fin.p.feature.octave == o))]
-            with m.If(q.level > st.queue_max[o]):
-                m.d.sync += st.queue_max[o].eq(q.level)
+        heads = [self._queue(m, o) for o in range(n)]
         with m.If(fin.valid):
-            with m.If(Array(q.w_rdy for q in qs)[fin.p.feature.octave]):
+            with m.If(Array(h.room for h in heads)[fin.p.feature.octave]):
                 m.d.sync += st.features.eq(sat_inc(st.features))
             with m.Else():
                 m.d.sync += [st.dropped_full.eq(sat_inc(st.dropped_full)), st.overflow.eq(1)]
 
-        heads = [data.View(self.flay, q.r_data) for q in qs]
-        ready, late, base, low = zip(*(self._head_state(m, o, q, h, self.win[o])
-                                       for o, (q, h) in enumerate(zip(qs, heads))))
+        ready, late, base, low = zip(*(self._head_state(m, o, h, self.win[o]) for o, h in enumerate(heads)))
         ready_r, late_r = Signal(n), Signal(n)
         stale = Signal()                    # a head was taken last cycle: the flags are the old head's
         m.d.sync += [ready_r.eq(Cat(*ready)), late_r.eq(Cat(*late)), stale.eq(self.pop)]
@@ -101,32 +92,67 @@ class FeatureQueues(wiring.Component):
                 m.d.comb += self.octave.eq(o)
         pick = self.octave
         m.d.comb += [self.ready.eq(Array(ready)[pick]), self.late.eq(Array(late)[pick]),
-                     self.head.eq(Array(h.as_value() for h in heads)[pick]),
+                     self.head.eq(Array(h.feat.as_value() for h in heads)[pick]),
                      self.base.eq(Array(base)[pick]), self.low.eq(Array(low)[pick]),
-                     self.pending.eq(Cat(*(q.r_rdy for q in qs)).any())]
-        for o, q in enumerate(qs):
-            m.d.comb += q.r_en.eq(self.pop & (pick == o))
+                     self.pending.eq(Cat(*(h.valid | h.queued for h in heads)).any())]
+        for o, h in enumerate(heads):
+            m.d.comb += h.take.eq(self.pop & (pick == o))
         return m
 
-    def _head_state(self, m, o, q, h, w):
-        """``(ready, late, base, low)`` of octave ``o``'s head ``h`` (module docstring)."""
-        cfg, P = self.cfg, self.pad
+    def _queue(self, m, o):
+        """Octave ``o``'s queue: a FIFO and a head register after it (the head's fields, and the rows its
+        region reaches, from registers: not from the FIFO's memory). ``room``: the FIFO takes a word and
+        fewer than ``cfg.desc_queue_depth`` features are held, both counted."""
+        cfg, P, fin = self.cfg, self.pad, self.features
         _, H = cfg.octave_size(o)
-        f = h.frame
+        depth = cfg.desc_queue_depth
+        m.submodules[f"queue{o}"] = q = fifo.SyncFIFOBuffered(width=self.flay.size, depth=depth)
+        h = _Head(self.flay, o, depth)
+        held = Signal(range(depth + 2), name=f"held{o}")
+        m.d.comb += [held.eq(q.level + h.valid), h.room.eq(q.w_rdy & (held < depth)), h.queued.eq(q.r_rdy)]
+        m.d.comb += [q.w_data.eq(fin.payload.as_value()),
+                     q.w_en.eq(fin.valid & (fin.p.feature.octave == o) & h.room)]
+        with m.If(held > self.stats.queue_max[o]):
+            m.d.sync += self.stats.queue_max[o].eq(held)
+        nxt = data.View(self.flay, q.r_data)
+        y = nxt.feature.y
+        load = q.r_rdy & (~h.valid | h.take)
+        m.d.comb += q.r_en.eq(load)
+        with m.If(load):
+            m.d.sync += [h.valid.eq(1), h.feat.eq(nxt),
+                         h.need.eq(Mux(y + P >= H - 1, H - 1, y + P) + 1), h.off.eq(Mux(y >= P, y - P, 0))]
+        with m.Elif(h.take):
+            m.d.sync += h.valid.eq(0)
+        return h
+
+    def _head_state(self, m, o, h, w):
+        """``(ready, late, base, low)`` of octave ``o``'s head ``h`` (module docstring)."""
+        cfg = self.cfg
+        f = h.feat.frame
         cur = Signal(8, name=f"cur{o}")
         dist = Signal(8, name=f"dist{o}")
         m.d.comb += [cur.eq(w.frames - 1), dist.eq(cur - f)]
         started = w.begun & ~dist[7]                    # frame f began (current or older)
         older = started & (dist != 0)
-        y = h.feature.y
-        need = Signal(ROW_BITS, name=f"need{o}")
-        m.d.comb += need.eq(Mux(y + P >= H - 1, H - 1, y + P) + 1)
-        rows_ok = older | (w.row_in_frame >= need)
+        rows_ok = older | (w.row_in_frame >= h.need)
         low = Signal(ROW_BITS, name=f"low{o}")
         bse = Signal(ROW_BITS, name=f"base{o}")
-        m.d.comb += [bse.eq(Array(w.base)[f[:2]]), low.eq(bse + Mux(y >= P, y - P, 0))]
+        m.d.comb += [bse.eq(Array(w.base)[f[:2]]), low.eq(bse + h.off)]
         age = Signal(signed(ROW_BITS), name=f"age{o}")
         m.d.comb += age.eq(w.rows - low)
-        late = q.r_rdy & started & (age >= cfg.desc_window_rows - cfg.desc_guard_rows)
-        ready = q.r_rdy & started & rows_ok & ~late
+        late = h.valid & started & (age >= cfg.desc_window_rows - cfg.desc_guard_rows)
+        ready = h.valid & started & rows_ok & ~late
         return ready, late, bse, low
+
+
+class _Head:
+    """The head register of one octave's queue (:meth:`FeatureQueues._queue`)."""
+
+    def __init__(self, flay, o, depth):
+        self.valid = Signal(name=f"head_valid{o}")
+        self.feat = Signal(flay, name=f"head{o}")
+        self.need = Signal(ROW_BITS, name=f"need{o}")      # rows of its frame its region needs
+        self.off = Signal(ROW_BITS, name=f"off{o}")        # its oldest row in its frame, y - pad (>= 0)
+        self.take = Signal(name=f"take{o}")
+        self.room = Signal(name=f"room{o}")
+        self.queued = Signal(name=f"queued{o}")            # the FIFO behind it holds a feature

@@ -29,6 +29,7 @@ from amaranth.lib.wiring import In, Out
 
 from golden import descriptor_int as gd
 
+from ..arith import const_mul
 from .accumulators import W_BITS, contribution_layout
 
 __all__ = ["Sampler", "sample_read_layout", "hist_sample_layout"]
@@ -53,7 +54,8 @@ def hist_sample_layout(cfg) -> data.StructLayout:
 class Sampler(wiring.Component):
     """See the module docstring. ``t``: :func:`golden.descriptor_int.tables`; ``step_bits``: width of the
     step ``s`` (``A``, ``B`` are two bits wider, signed). ``mag``, ``ori``: the window's 2 x 2 block of
-    the ``octave`` being sampled, the cycle after ``rd``."""
+    the ``octave`` being sampled, the cycle after ``rd``. ``busy``: a pass has started and a sample of it
+    is still in stages G0 to 5 (or the first is yet to come)."""
 
     def __init__(self, cfg, params, t, step_bits: int):
         self.cfg, self.params, self.t = cfg, params, t
@@ -81,7 +83,7 @@ class Sampler(wiring.Component):
     def elaborate(self, platform):
         m = Module()
         R = self.params.region
-        px, py, u, v = self._generator(m)
+        px, py, u, v, origin = self._generator(m)
         gx, gy = Signal(self.pos), Signal(self.pos)         # stage G0
         gu, gv = Signal.like(u), Signal.like(v)
         grun = Signal()
@@ -115,23 +117,32 @@ class Sampler(wiring.Component):
         v4, w4, code4, u4, vv4, busy = self._weight(m, (v1r, fx1r, fy1r, u1r, vv1r, code1, g1, mags))
         m.d.comb += [self.hist.valid.eq(v4 & ~self.desc), self.hist.code.eq(code4), self.hist.w.eq(w4)]
         v4r, v5 = self._orientation_split(m, v4, w4, code4, u4, vv4)
-        m.d.comb += self.busy.eq(grun | v1 | v1r | busy | v4r | v5)
+        m.d.comb += self.busy.eq(origin | grun | v1 | v1r | busy | v4r | v5)
         return m
 
     def _generator(self, m):
-        """The grid's positions ``(px, py)`` and index ``(u, v)``; ``running``, ``last``."""
+        """The grid's positions ``(px, py)``, index ``(u, v)`` and the origin cycle; ``running``, ``last``."""
         R = self.params.region
         A, B = Signal.like(self.A), Signal.like(self.B)
         px, py = Signal(self.pos), Signal(self.pos)
         rx, ry = Signal(self.pos), Signal(self.pos)
         u, v = Signal(range(R)), Signal(range(R))
         m.d.comb += self.last.eq(self.running & (u == R - 1) & (v == R - 1))
+        # start: the centre, the steps and their sum and difference registered; the next cycle (origin):
+        # the first position, two adders from registers; the samples follow from the cycle after
+        cx, cy = Signal(self.pos), Signal(self.pos)
+        dx, dy = Signal(self.pos), Signal(self.pos)         # B - A, B + A
+        origin = Signal()                                   # the cycle after start: the grid's origin
+        m.d.sync += origin.eq(self.start)
+        g = R - 1
         with m.If(self.start):
-            g = R - 1
-            x0 = self.cx - g * self.A + g * self.B
-            y0 = self.cy - g * self.B - g * self.A
-            m.d.sync += [A.eq(self.A), B.eq(self.B), px.eq(x0), py.eq(y0), rx.eq(x0), ry.eq(y0), u.eq(0), v.eq(0),
-                         self.running.eq(1)]
+            m.d.sync += [A.eq(self.A), B.eq(self.B), cx.eq(self.cx), cy.eq(self.cy), dx.eq(self.B - self.A),
+                         dy.eq(self.B + self.A)]
+        with m.Elif(origin):
+            # (u, v) = (0, 0): U = V = -(R - 1): x0 = cx + g (B - A), y0 = cy - g (B + A)
+            x0 = cx + const_mul(dx, g)
+            y0 = cy - const_mul(dy, g)
+            m.d.sync += [px.eq(x0), py.eq(y0), rx.eq(x0), ry.eq(y0), u.eq(0), v.eq(0), self.running.eq(1)]
         with m.Elif(self.running):
             with m.If(u == R - 1):
                 m.d.sync += [u.eq(0), v.eq(v + 1), rx.eq(rx - 2 * B), ry.eq(ry + 2 * A),
@@ -140,7 +151,7 @@ class Sampler(wiring.Component):
                     m.d.sync += self.running.eq(0)
             with m.Else():
                 m.d.sync += [u.eq(u + 1), px.eq(px + 2 * A), py.eq(py + 2 * B)]
-        return px, py, u, v
+        return px, py, u, v, origin
 
     def _pixel(self, m, gx, gy, grun):
         """Stage G: the bilinear position ``(xr, yr)`` (Q.BIL_FRAC), the window read of its top-left pixel,

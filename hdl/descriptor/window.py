@@ -26,6 +26,7 @@ from amaranth.hdl import Array, Cat, Module, Mux, Signal, signed, unsigned
 from amaranth.lib import memory, stream, wiring
 from amaranth.lib.wiring import In, Out
 
+from ..arith import const_mul
 from ..layouts import orimag_layout
 
 __all__ = ["OctaveWindow", "ROW_BITS"]
@@ -79,7 +80,7 @@ class OctaveWindow(wiring.Component):
         col = Signal(range(max(2, self.width + 1)))
         wslot = self.rows[:slot_bits]
         wc = Mux(i.p.first, 0, col)
-        waddr = (wslot >> 1) * hw + (wc >> 1)
+        waddr = const_mul(wslot >> 1, hw) + (wc >> 1)
         for k, (wp, _) in enumerate(banks):
             m.d.comb += [wp.addr.eq(waddr), wp.data.eq(Cat(i.p.data.mag, i.p.data.ori)),
                          wp.en.eq(i.valid & (wslot[0] == (k >> 1)) & (wc[0] == (k & 1)))]
@@ -109,7 +110,7 @@ class OctaveWindow(wiring.Component):
         for k, (_, rp) in enumerate(banks):
             sp, cp = k >> 1, k & 1
             half = Mux(col_in[cp], col_of[cp] >> 1, 0)[:max(1, (hw - 1).bit_length())]
-            m.d.comb += [rp.addr.eq((row_slot[sp] >> 1) * hw + half), rp.en.eq(self.rd_en)]
+            m.d.comb += [rp.addr.eq(const_mul(row_slot[sp] >> 1, hw) + half), rp.en.eq(self.rd_en)]
         # Register what routes bank outputs to block positions (the data arrives one cycle later).
         swap_r, swap_c = Signal(), Signal()
         ins = Signal(4)
