@@ -95,6 +95,9 @@ def run_engine(cfg, orimag, feats, feature_cycles, *, frames=None, max_cycles=No
         while True:
             # OriMag and Kp never wait: the engine's inputs are ready in every cycle
             assert ctx.get(eng.features.ready) == 1 and all(ctx.get(port.ready) == 1 for port in eng.orimag)
+            # the sums and the bins stream out one a cycle: the normaliser and the peak finder take each
+            for part in (eng.norm, eng.peaks):
+                assert not ctx.get(part.i.valid) or ctx.get(part.i.ready), f"{type(part).__name__} refused a word"
             ready = int(rng.random() >= stall and cycle >= hold)
             ctx.set(eng.o.ready, ready)
             valid, p = ctx.get(eng.o.valid), ctx.get(eng.o.payload)

@@ -236,6 +236,24 @@ class DescriptorEngine(wiring.Component):
             m.d.sync += [st.dropped_late.eq(sat_inc(st.dropped_late)), st.late.eq(1)]
 
         trig_wait = Signal(range(x.trig.latency + 1))
+        # Registered controls of the wide parts (the 128 accumulators' and 36 bins' clears and shifts,
+        # thousands of registers each): set on the transition into their state, so that no state
+        # decoding or handshake sits in front of their fan-out. While ``streaming``, the normaliser is
+        # ready in every cycle (its bank is free when the first sum goes: it fills only at the last),
+        # and while ``hist_out`` the peak finder is (it is idle once this feature's HIST begins).
+        acc_clear, hist_clear, streaming, hist_out = Signal(), Signal(), Signal(), Signal()
+        m.d.sync += [acc_clear.eq(0), hist_clear.eq(0)]
+        m.d.comb += [x.acc.clear.eq(acc_clear), x.hist.clear.eq(hist_clear), x.acc.shift.eq(streaming),
+                     x.hist.shift.eq(hist_out), nm.i.valid.eq(streaming), nm.i.p.value.eq(x.acc.value),
+                     nm.i.p.last.eq(acc_k == nacc - 1), pk.i.valid.eq(hist_out), pk.i.p.value.eq(x.hist.value)]
+        handover = nm.i.ready & hdr.w_rdy         # the normaliser takes a descriptor, the header has room
+
+        def to_readout():
+            with m.If(handover):
+                m.d.comb += hdr.w_en.eq(1)
+                m.d.sync += streaming.eq(1)
+            m.next = "READOUT"
+
         with m.FSM() as fsm:
             with m.State("IDLE"):
                 with m.If(qs.late):
@@ -243,10 +261,11 @@ class DescriptorEngine(wiring.Component):
                     drop_late()
                 with m.Elif(qs.ready):
                     m.d.comb += qs.pop.eq(1)
-                    m.d.sync += [feat.eq(qs.head), octv.eq(qs.octave), base.eq(qs.base), low.eq(qs.low)]
+                    m.d.sync += [feat.eq(qs.head), octv.eq(qs.octave), base.eq(qs.base), low.eq(qs.low),
+                                 hist_clear.eq(1)]
                     m.next = "SETUP"
             with m.State("SETUP"):          # step ROM address from the feature; data next cycle
-                m.d.comb += [work.eq(1), x.hist.clear.eq(1)]
+                m.d.comb += work.eq(1)
                 m.d.sync += [smp.cx.eq((ff.x << (gd.POS_FRAC)) + (ff.off_x << sh_pos) + half_bil),
                              smp.cy.eq((ff.y << (gd.POS_FRAC)) + (ff.off_y << sh_pos) + half_bil),
                              desc_mode.eq(0)]
@@ -273,24 +292,24 @@ class DescriptorEngine(wiring.Component):
                             finish_feature()
                             m.next = "IDLE"
                     with m.Elif(desc_mode):
-                        m.next = "READOUT"
+                        to_readout()
                     with m.Else():
-                        m.d.sync += hist_k.eq(0)
+                        m.d.sync += [hist_k.eq(0), hist_out.eq(1)]
                         m.next = "HIST"
-            with m.State("HIST"):           # the 36 bins to the peak finder
-                m.d.comb += [work.eq(1), pk.i.valid.eq(1), pk.i.p.value.eq(x.hist.value), x.hist.shift.eq(pk.i.ready)]
-                with m.If(pk.i.ready):
-                    m.d.sync += hist_k.eq(hist_k + 1)
-                    with m.If(hist_k == cfg.ori_bins - 1):
-                        m.next = "THETA"
+            with m.State("HIST"):           # the 36 bins to the peak finder, one a cycle
+                m.d.comb += work.eq(1)
+                m.d.sync += hist_k.eq(hist_k + 1)
+                with m.If(hist_k == cfg.ori_bins - 1):
+                    m.d.sync += hist_out.eq(0)
+                    m.next = "THETA"
             with m.State("THETA"):          # next orientation of this feature
                 m.d.comb += [work.eq(1), pk.o.ready.eq(1)]
                 with m.If(pk.o.valid):
                     m.d.sync += [theta.eq(pk.o.p.theta), theta_last.eq(pk.o.p.last), desc_mode.eq(1),
-                                 dcycles.eq(0), trig_wait.eq(0)]
+                                 dcycles.eq(0), trig_wait.eq(0), acc_clear.eq(1)]
                     m.next = "TRIG"
             with m.State("TRIG"):           # sin / cos of theta: the ROM's latency
-                m.d.comb += [work.eq(1), x.acc.clear.eq(1)]
+                m.d.comb += work.eq(1)
                 m.d.sync += trig_wait.eq(trig_wait + 1)
                 with m.If(trig_wait == x.trig.latency - 1):
                     m.next = "AB"
@@ -300,14 +319,14 @@ class DescriptorEngine(wiring.Component):
                 m.d.sync += [smp.A.eq((s * x.trig.cos + half_t) >> gd.TRIG_FRAC),
                              smp.B.eq((s * x.trig.sin + half_t) >> gd.TRIG_FRAC)]
                 m.next = "START"
-            with m.State("READOUT"):        # the 128 sums to the normaliser, the header to its queue
-                m.d.comb += [work.eq(1), nm.i.valid.eq((acc_k != 0) | hdr.w_rdy), nm.i.p.value.eq(x.acc.value),
-                             nm.i.p.last.eq(acc_k == nacc - 1), hdr.w_en.eq(nm.i.valid & nm.i.ready & (acc_k == 0)),
-                             x.acc.shift.eq(nm.i.valid & nm.i.ready)]
-                with m.If(nm.i.valid & nm.i.ready):
+            with m.State("READOUT"):        # the header to its queue, then the 128 sums, one a cycle
+                m.d.comb += work.eq(1)
+                with m.If(~streaming):
+                    to_readout()
+                with m.Else():
                     m.d.sync += acc_k.eq(acc_k + 1)
                     with m.If(acc_k == nacc - 1):
-                        m.d.sync += acc_k.eq(0)
+                        m.d.sync += [acc_k.eq(0), streaming.eq(0)]
                         with m.If(dcycles < st.desc_cycles_min):
                             m.d.sync += st.desc_cycles_min.eq(dcycles)
                         with m.If(dcycles > st.desc_cycles_max):
