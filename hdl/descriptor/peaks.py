@@ -70,6 +70,8 @@ from amaranth.lib.wiring import In, Out
 from golden import descriptor_int as di
 from golden.descriptor_params import DEFAULT_PARAMS
 
+from ..arith import const_mul
+
 __all__ = ["PeakFinder", "peak_cycles", "hist_bound", "peaks_in_layout", "peaks_out_layout"]
 
 DIV_STEPS = di.OFF_FRAC      #: quotient bits of the offset divider (Q.8 bins)
@@ -172,6 +174,7 @@ class PeakFinder(wiring.Component):
 
         # ---- the angle of the quotient at bin k_sel
         best = Signal(w)
+        best_num = Signal(w + max(1, self.num.bit_length()))     # best * num (the extra-peak threshold)
         kbest = Signal(range(nb))
         k_sel = Signal(range(nb))
         off = Signal(signed(DIV_STEPS + 2))
@@ -201,9 +204,10 @@ class PeakFinder(wiring.Component):
             # the same cycle: both cases are computed from registers, the taps as they will be after a
             # rotation (h[0], h[1], h[2], the next index) and as they are (no shift), and the cycle's shift
             # picks one next cycle. Every shift before a SCAN2 cycle (the one reader) is a rotation, and
-            # ``best``/``kbest`` change only in SCAN1, which never precedes SCAN2.
+            # ``best``/``kbest`` change only in SCAN1, which never precedes SCAN2. The products by the
+            # fraction's small constants are shifts and adds; ``best * num`` is registered with ``best``.
             def is_extra(lv, mv, rv, k):
-                return (mv > lv) & (mv > rv) & (k != kbest) & (mv * self.den >= best * self.num)
+                return (mv > lv) & (mv > rv) & (k != kbest) & (const_mul(mv, self.den) >= best_num)
 
             ext_rot, ext_hold, shifted = Signal(), Signal(), Signal()
             m.d.sync += [ext_rot.eq(is_extra(mid, h[1], h[2 % nb], Mux(last_bin, 0, cnt + 1))),
@@ -235,7 +239,7 @@ class PeakFinder(wiring.Component):
             with m.State("SCAN1"):
                 m.d.comb += [shift.eq(1), tail.eq(mid)]
                 with m.If((cnt == 0) | (mid > best)):
-                    m.d.sync += [best.eq(mid), kbest.eq(cnt)]
+                    m.d.sync += [best.eq(mid), kbest.eq(cnt), best_num.eq(const_mul(mid, self.num))]
                     load_divider()
                 advance("DIV")
             with m.State("DIV"):
