@@ -56,6 +56,7 @@ import math
 import numpy as np
 
 from .config import SiftConfig
+from .descriptor_int import descriptors as int_descriptors
 from .descriptor_params import DEFAULT_PARAMS, DESCRIPTOR_PRESETS, DescriptorParams
 from .features import feature_positions
 
@@ -256,7 +257,6 @@ def descriptors(orimag, feats, cfg: SiftConfig, params: DescriptorParams = DEFAU
     ``params.arithmetic == "int"`` the integer descriptor :func:`golden.descriptor_int.descriptors`
     computes them (same return types: the angles as float radians)."""
     if params.arithmetic == "int":
-        from .descriptor_int import descriptors as int_descriptors
         return int_descriptors(orimag, feats, cfg, params)
     idx, theta = orientations(orimag, feats, cfg, params)
     _, desc = describe(orimag, np.asarray(feats)[idx], cfg, params, angles=theta)

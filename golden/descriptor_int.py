@@ -121,6 +121,7 @@ import numpy as np
 
 from .config import SiftConfig
 from .descriptor_params import DEFAULT_PARAMS, DescriptorParams
+from .features import DESCRIPTOR_DTYPE, sort_descriptors
 
 __all__ = ["STEP_FRAC", "ANGLE_BITS", "TRIG_FRAC", "TRIG_INDEX_BITS", "POS_FRAC", "BIL_FRAC", "GAUSS_FRAC",
            "W_FRAC", "OFF_FRAC", "ORI_FRAC", "HIST_BITS", "RECIP_BITS", "CLAMP_FRAC",
@@ -787,7 +788,6 @@ def descriptor_records(orimag, feats, cfg: SiftConfig, params: DescriptorParams 
     """What the hardware engine emits for ``feats``: one :data:`golden.features.DESCRIPTOR_DTYPE` record per
     orientation (the feature's fields, the 16-bit ``theta``, the 128 bytes), in
     :func:`golden.features.sort_descriptors` order. Only 128-byte layouts (4 x 4 x 8)."""
-    from .features import DESCRIPTOR_DTYPE, sort_descriptors
     feats = np.asarray(feats)
     t = tables(cfg, params)
     images = _images(orimag, t)

@@ -11,8 +11,9 @@ for a processor on the pixel side) crosses through a :class:`StatusSnapshot`, ne
 
 from __future__ import annotations
 
-from amaranth.hdl import Module, Shape
+from amaranth.hdl import Module, Shape, Signal
 from amaranth.lib import stream, wiring
+from amaranth.lib.cdc import FFSynchronizer
 from amaranth.lib.fifo import AsyncFIFO
 from amaranth.lib.wiring import In, Out
 
@@ -78,9 +79,6 @@ class StatusSnapshot(wiring.Component):
         super().__init__({"i": In(shape, init=init), "o": Out(shape, init=init)})
 
     def elaborate(self, platform):
-        from amaranth.hdl import Signal
-        from amaranth.lib.cdc import FFSynchronizer
-
         m = Module()
         src, dst = m.d[self.src_domain], m.d[self.dst_domain]
         req, ack = Signal(name="req"), Signal(name="ack")

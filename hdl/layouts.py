@@ -6,8 +6,11 @@ frame). Blocks keep their own x/y counters and use the markers to resynchronise 
 the middle of a frame, a block waits for the next ``first``).
 """
 
-from amaranth.hdl import unsigned
-from amaranth.lib import data, stream
+from amaranth.hdl import signed, unsigned
+from amaranth.lib import data, stream, wiring
+from amaranth.lib.wiring import Out
+
+from golden.kp import REASONS
 
 __all__ = ["pixel_layout", "pixel_stream", "dog_shape", "dog_layout", "orimag_layout"]
 
@@ -24,7 +27,6 @@ def pixel_stream(shape=unsigned(8)) -> stream.Signature:
 
 def dog_shape(cfg):
     """Shape of one DoG value: ``unsigned(dog_bits)`` or ``signed(dog_bits)``."""
-    from amaranth.hdl import signed
     return signed(cfg.dog_bits) if cfg.dog_signed else unsigned(cfg.dog_bits)
 
 
@@ -46,7 +48,6 @@ def feature_layout(cfg) -> data.StructLayout:
     point has ``|off_q| < T = cfg.refine_threshold_fx``), contrast of eq. 5 in Q.``kp_frac_bits`` with its
     worst case ``|D| * 2**frac + (3 * 2M * (T - 1)) >> 3`` (M = dog_max - dog_min).
     """
-    from amaranth.hdl import signed
     frac = cfg.kp_frac_bits
     span = cfg.dog_max - cfg.dog_min
     dmax = max(cfg.dog_max, -cfg.dog_min)
@@ -78,7 +79,6 @@ FRAME_BITS = 8
 def tagged_feature_layout(cfg) -> data.StructLayout:
     """A feature of the whole design: Kp's :func:`feature_layout` and the number (mod ``2**FRAME_BITS``)
     of the frame it belongs to (:class:`hdl.kp.block.KpBlock`)."""
-    from amaranth.hdl import unsigned
     return data.StructLayout({"feature": feature_layout(cfg), "frame": unsigned(FRAME_BITS)})
 
 
@@ -88,7 +88,6 @@ def kp_stats_layout() -> data.StructLayout:
     ``cand`` = at least one candidate scale), the min/max cycles of one candidate word and of one
     stability check, and the count of every golden outcome (``golden.kp.REASONS`` order). The
     minima start at their maximum (:data:`KP_STATS_INIT`)."""
-    from golden.kp import REASONS
     return data.StructLayout({
         "words_border": 32, "words_noncand": 32, "words_quick": 32, "words_cand": 32,
         "cycles_border": 32, "cycles_noncand": 32, "cycles_cand": 32,
@@ -120,8 +119,7 @@ def fifo_monitor_layout(depth: int, count_bits: int = TOTAL_BITS, frame_bits: in
     ``frame_bits`` wide, :func:`frame_count_bits`, so that it cannot saturate), ``frames`` (the
     ``first`` words offered to the FIFO: the number of the frame being written, plus one) and
     ``written`` (words of that frame written: the prefix of the frame that reaches Kp)."""
-    from amaranth.hdl import unsigned as u
-    lvl = u(max(1, int(depth).bit_length()))
+    lvl = unsigned(max(1, int(depth).bit_length()))
     return data.StructLayout({"level": lvl, "max_level": lvl, "max_level_total": lvl, "overflow": 1,
                               "dropped": count_bits, "dropped_frame": frame_bits, "frames": 16, "written": 24})
 
@@ -130,7 +128,6 @@ def descriptor_layout(cfg) -> data.StructLayout:
     """One word of the descriptor engine's output (:class:`hdl.descriptor.DescriptorEngine`): one byte of
     one descriptor with its feature (:func:`tagged_feature_layout`'s fields), its orientation ``theta``
     (16-bit binary angle, a full turn = 2**16) and the markers of the 128 bytes (``first``, ``last``)."""
-    from amaranth.hdl import unsigned
     return data.StructLayout({"feature": feature_layout(cfg), "frame": unsigned(FRAME_BITS),
                               "theta": unsigned(16), "byte": unsigned(8), "first": 1, "last": 1})
 
@@ -145,7 +142,6 @@ def desc_status_layout(cfg) -> data.StructLayout:
     count is taken in its last cycle, before that cycle is counted: a feature the engine works on for
     ``c`` cycles reads ``c - 1`` (:func:`hdl.descriptor.feature_cycles` gives that reading, 856 for one
     orientation), while ``work_cycles`` counts all ``c``."""
-    from amaranth.hdl import unsigned
     q = unsigned(max(1, cfg.desc_queue_depth.bit_length()))
     return data.StructLayout({"features": 24, "descriptors": 24, "dropped_full": 24, "dropped_late": 24,
                               "overflow": 1, "late": 1, "queue_max": data.ArrayLayout(q, cfg.octaves),
@@ -160,8 +156,6 @@ DESC_STATUS_INIT = {"feature_cycles_min": 0xFFFF, "desc_cycles_min": 0xFFFF}
 def camera_signature():
     """A camera's pixel bus: ``valid`` and a :func:`pixel_layout` payload, and no ``ready`` (a sensor
     cannot wait; :class:`hdl.camera.CameraInput`)."""
-    from amaranth.lib import wiring
-    from amaranth.lib.wiring import Out
     return wiring.Signature({"valid": Out(1), "payload": Out(pixel_layout())})
 
 

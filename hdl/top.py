@@ -38,10 +38,11 @@ from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
 from golden.config import SiftConfig
+from golden.descriptor_params import DEFAULT_PARAMS
 
 from .camera import CameraInput
 from .cdc import AsyncStream, StatusSnapshot
-from .descriptor import DescriptorEngine
+from .descriptor import DescriptorEngine, check_params
 from .dog import DoGBlock
 from .kp import KpBlock
 from .layouts import (
@@ -85,9 +86,6 @@ class SiftTop(wiring.Component):
         self.cfg = cfg
         self.with_descriptors = descriptors
         if descriptors:
-            from golden.descriptor_params import DEFAULT_PARAMS
-
-            from .descriptor import check_params
             self.params = DEFAULT_PARAMS if params is None else params
             check_params(cfg, self.params)
         self.gx_depths = cfg.orimag_fifo_depths
