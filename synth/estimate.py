@@ -49,10 +49,13 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import time
 
 from amaranth.back import rtlil
 from amaranth.hdl import Cat, Elaboratable, Module, Signal, Value
 from amaranth.lib import wiring
+
+from golden.config import DEFAULT
 
 from .errors import SynthError
 from .files import atomic_output
@@ -66,6 +69,7 @@ from .memories import (
     stratix2_ram_blocks,
 )
 from .platform import DEFAULT_DEVICE, Device, device
+from .verilog import BLOCKS, BlockUnavailable, build_block
 
 __all__ = ["estimate", "estimate_block", "fmax_block", "format_table", "stratix2_ram_blocks",
            "ram_block_costs", "preferred_ram_kind", "pack_memories", "memory_shapes", "RAM_BLOCKS",
@@ -133,10 +137,6 @@ def estimate_block(block, cfg=None, *, part: str = DEFAULT_DEVICE, name="top", t
                    keep_dir=None) -> dict:
     """Area of one block (a :data:`synth.verilog.BLOCKS` name or an Elaboratable) after
     ``synth_intel_alm -family cyclonev``, as a row of :func:`estimate`."""
-    import time
-
-    from .verilog import build_block
-
     dev = device(part)
     if isinstance(block, str):
         elab, name = build_block(block, cfg), block
@@ -217,10 +217,6 @@ def estimate(cfg=None, blocks=None, *, part: str = DEFAULT_DEVICE, fmax=False, p
     ``total`` is the ``top`` row when it was estimated, otherwise the sum of the other rows
     (``total["block"]`` says which). ``progress`` is called with each block's name as it starts; one
     with a ``stage`` method (:class:`synth.progress.BlockProgress`) also hears of the nextpnr run."""
-    from golden.config import DEFAULT
-
-    from .verilog import BlockUnavailable
-
     cfg = DEFAULT if cfg is None else cfg
     dev = device(part)
     blocks = list(blocks) if blocks else [*TABLE_BLOCKS, "top"]
@@ -349,10 +345,6 @@ def fmax_block(block, cfg=None, *, name="top", timeout=1800, seed=1, log_dir=Non
     Every port is left unconstrained (nextpnr places the I/O); the clocks are requested at the
     configured frequency of their domain so the router works towards them. ``log_dir``: keep
     nextpnr's log there (``<name>.nextpnr.log``: it holds the critical path of each clock)."""
-    from golden.config import DEFAULT
-
-    from .verilog import BLOCKS, build_block
-
     cfg = DEFAULT if cfg is None else cfg
     if isinstance(block, str):
         elab, name = build_block(block, cfg), block

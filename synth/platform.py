@@ -57,9 +57,13 @@ from amaranth.lib import io, wiring
 from amaranth.lib.cdc import AsyncFFSynchronizer, FFSynchronizer
 from amaranth.vendor import AlteraPlatform
 
+from golden.config import DEFAULT
+from hdl.clocking import ClockedTop
+
 from .errors import SynthError
 from .files import atomic_dir, atomic_output, check_dir
 from .memories import RAM_KINDS, pack_memories
+from .verilog import BLOCKS, build_block
 
 __all__ = ["Device", "DEVICES", "DEFAULT_DEVICE", "DOMAINS", "StratixIIPlatform", "device", "plan",
            "read_sdc_clocks", "check_dir", "cdc_constraints", "sdc_constraints", "reset_constraints",
@@ -249,8 +253,6 @@ class _Board(Elaboratable):
         self.ports = _port_members(component)
 
     def elaborate(self, platform):
-        from hdl.clocking import ClockedTop
-
         m = Module()
         rst = platform.request("rst_n", 0, dir="-")
         m.submodules.rst_buf = rst_buf = io.Buffer("i", rst)
@@ -277,8 +279,6 @@ class _Board(Elaboratable):
 def block_io_bits(block, cfg=None) -> int:
     """The I/O bits a plan of ``block`` (a :data:`synth.verilog.BLOCKS` name or a component) has: every
     port bit, the three clocks and the reset (what :func:`plan` counts against the package's user I/O)."""
-    from .verilog import build_block
-
     component = build_block(block, cfg) if isinstance(block, str) else block
     if isinstance(block, str):
         component._MustUse__silence = True      # built for its ports only: no UnusedElaboratable warning
@@ -298,10 +298,6 @@ def plan(cfg=None, out_dir="build", *, block="top", part: str = DEFAULT_DEVICE, 
     ``part="auto"`` without ``need`` is a :class:`SynthError`. Raises :class:`SynthError` for an unknown
     part and :class:`OutputError` for an ``out_dir`` that cannot be written; ``out_dir`` (new or not) gets
     the files only when all are written."""
-    from golden.config import DEFAULT
-
-    from .verilog import BLOCKS, build_block
-
     cfg = DEFAULT if cfg is None else cfg
     auto = str(part).strip().lower() == "auto"
     if auto and need is None:

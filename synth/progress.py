@@ -11,6 +11,8 @@ import sys
 import threading
 import time
 
+from tqdm import tqdm
+
 __all__ = ["BlockProgress", "fmt_elapsed"]
 
 
@@ -33,8 +35,6 @@ class BlockProgress:
     (default 60) while it runs. Each finished block gets one line with its time."""
 
     def __init__(self, blocks, *, desc="synth", file=None, disable=False, tick=None):
-        from tqdm import tqdm
-
         self.file = sys.stderr if file is None else file
         self.tty = bool(getattr(self.file, "isatty", lambda: False)())
         self.tick = tick if tick is not None else (1.0 if self.tty else 60.0)
