@@ -9,6 +9,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from hdl.layouts import pixel_layout
+
+from .backends.plan import pack_fields
+
 __all__ = ["frame_payloads", "frame_packed", "payloads_to_image"]
 
 
@@ -26,9 +30,6 @@ def frame_payloads(img: np.ndarray) -> list[dict]:
 def frame_packed(img: np.ndarray, shape=None) -> np.ndarray:
     """``frame_payloads`` packed for ``pixel_layout(shape)`` as a uint64 array, without a Python loop
     (the fast input form of ``sim.backends.simulate`` for full frames)."""
-    from hdl.layouts import pixel_layout
-
-    from .backends.plan import pack_fields
     h, w = img.shape
     x, y = np.meshgrid(np.arange(w), np.arange(h))
     layout = pixel_layout() if shape is None else pixel_layout(shape)

@@ -13,6 +13,7 @@ import json
 import math
 import pathlib
 
+import cv2
 import numpy as np
 
 from synth.files import OutputError, atomic_output, check_writable  # re-exported (one implementation)
@@ -57,8 +58,6 @@ def check_ratio(r) -> float:
 
 def resize_frame(img: np.ndarray, width: int, height: int) -> np.ndarray:
     """``img`` at ``width`` x ``height``: INTER_AREA when shrinking, INTER_LINEAR when enlarging."""
-    import cv2
-
     h, w = img.shape[:2]
     if (w, h) == (width, height):
         return np.ascontiguousarray(img)
@@ -68,8 +67,6 @@ def resize_frame(img: np.ndarray, width: int, height: int) -> np.ndarray:
 
 def bundled(name: str, size=None) -> np.ndarray:
     """The bundled grey photograph ``sim/data/<name>.png``, resized to ``size`` = (w, h) if given."""
-    import cv2
-
     img = cv2.imread(str(DATA / f"{name}.png"), cv2.IMREAD_GRAYSCALE)
     if img is None:
         raise UserError(f"{DATA / name}.png: cannot read the bundled photograph")
@@ -81,8 +78,6 @@ def dense_texture(width: int = 320, height: int = 240, seed: int = 1, blur: floa
     128, sd 60, ``numpy.random.default_rng(seed)``) blurred by ``blur`` pixels with OpenCV, clipped to
     uint8. At 320x240 and the default configuration about 1,800 features and 2,900 descriptors
     (a photograph gives about 1,000 features)."""
-    import cv2
-
     rng = np.random.default_rng(seed)
     noise = rng.normal(128.0, 60.0, (height, width))
     return np.clip(cv2.GaussianBlur(noise, (0, 0), blur), 0, 255).astype(np.uint8)
@@ -90,8 +85,6 @@ def dense_texture(width: int = 320, height: int = 240, seed: int = 1, blur: floa
 
 def to_grey_frame(img: np.ndarray, width: int, height: int, what: str = "image"):
     """Grey uint8 ``(height, width)`` frame from any OpenCV image; returns ``(frame, resized)``."""
-    import cv2
-
     if img is None or not hasattr(img, "shape") or img.size == 0:
         raise UserError(f"{what}: not an image")
     if img.ndim == 3:
@@ -241,8 +234,6 @@ def _cv2_error(what: str, e) -> UserError:
 def load_image(path, width: int, height: int):
     """Read an image file as a grey ``(height, width)`` uint8 frame; returns ``(frame, resized)``.
     Its size is checked from its header before it is decoded (:data:`MAX_IMAGE_PIXELS`)."""
-    import cv2
-
     p = pathlib.Path(path)
     if not p.exists():
         raise UserError(f"{path}: no such file")
@@ -263,8 +254,6 @@ def load_frames(paths, width: int, height: int, max_frames: int | None = None):
 
     Videos are read with OpenCV; ``max_frames`` caps the total. ``notes`` says which inputs were
     resized. Raises :class:`UserError` for an unreadable input or when no frame results."""
-    import cv2
-
     if max_frames is not None and max_frames < 1:
         raise UserError(f"--frames must be >= 1, got {max_frames}")
     frames, notes = [], []

@@ -8,13 +8,15 @@ import pathlib
 
 import numpy as np
 
+from synth.files import OutputError, atomic_output, check_writable
+
 __all__ = ["plot_features", "plot_matches", "plot_fifo", "plot_dogs", "plot_bars", "plot_sweep_fifo",
            "plot_sweep_bits", "plot_accuracy", "plot_pareto", "check_plot", "plot_format", "rate_limits",
            "rate_label"]
 
 
 def _plt():
-    import matplotlib
+    import matplotlib  # heavy: only for --plot (matplotlib ~0.2-0.5 s to import)
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     return plt
@@ -28,9 +30,7 @@ def plot_format(path) -> str:
 def check_plot(path) -> pathlib.Path:
     """Fail with :class:`synth.files.OutputError` before any work when ``path`` cannot be written or
     names a format matplotlib cannot write."""
-    from matplotlib.backend_bases import FigureCanvasBase
-
-    from synth.files import OutputError, check_writable
+    from matplotlib.backend_bases import FigureCanvasBase  # heavy: only for --plot
 
     formats = FigureCanvasBase.get_supported_filetypes()
     fmt = plot_format(path)
@@ -43,8 +43,6 @@ def _save(fig, path, **kw) -> None:
     """``fig.savefig`` through :func:`synth.files.atomic_output`, then close ``fig``: no half-written
     plot under ``path`` if saving fails. The format is passed explicitly (the temporary name keeps the
     extension too), so a ``path`` without one is a PNG as with savefig itself."""
-    from synth.files import atomic_output
-
     try:
         with atomic_output(path) as tmp:
             fig.savefig(tmp, format=plot_format(path), **kw)

@@ -8,9 +8,13 @@ from pathlib import Path
 
 import numpy as np
 
-from golden.config import SiftConfig
+from golden.config import ConfigError, SiftConfig
+from golden.descriptor import DEFAULT_PARAMS
 
+from ..backends.verilator import VerilatorBuildError, VerilatorNotFound
 from ..io import UserError, bundled, check_writable
+from ..system import run_frames
+from .evaluate import evaluate
 
 __all__ = ["photo", "worst_case_frames", "make_config", "run_verilator", "eval_task", "pool_map", "out_dir"]
 
@@ -29,7 +33,6 @@ def worst_case_frames(w: int, h: int, seed: int = 0) -> dict:
 
 
 def make_config(**kw) -> SiftConfig:
-    from golden.config import ConfigError
     try:
         return SiftConfig(**kw)
     except ConfigError as e:
@@ -37,11 +40,9 @@ def make_config(**kw) -> SiftConfig:
 
 
 def run_verilator(frames, cfg):
-    from ..system import run_frames
     try:
         run = run_frames(frames, cfg, backend="verilator")
     except Exception as e:
-        from ..backends.verilator import VerilatorBuildError, VerilatorNotFound
         if isinstance(e, (VerilatorNotFound, VerilatorBuildError)):
             raise UserError(f"verilator: {str(e).splitlines()[0]}") from None
         raise
@@ -55,9 +56,6 @@ def run_verilator(frames, cfg):
 def eval_task(task):
     """``(name, cfg, params or None, set_name, images or None, transforms or None)`` -> ``(name, result,
     seconds)`` of :func:`sim.experiments.evaluate.evaluate` (golden and OpenCV at every ratio)."""
-    from golden.descriptor import DEFAULT_PARAMS
-
-    from .evaluate import evaluate
     name, cfg, params, set_name, images, transforms = task
     t0 = time.perf_counter()
     res = evaluate(set_name, images=images, transforms=transforms, cfg=cfg,

@@ -34,6 +34,7 @@ Pooling over pairs sums the counts (rates of the sums, as the paper's 95.74 % is
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from pathlib import Path
 
@@ -44,6 +45,7 @@ from golden.config import DEFAULT, SiftConfig
 from golden.descriptor import DEFAULT_PARAMS, DescriptorParams, descriptors
 from golden.features import feature_positions
 from golden.match import nearest_two
+from golden.pipeline import run
 
 from ..io import DATA, PHOTOS
 from .datasets import DEV_TRANSFORMS, SETS, Pair
@@ -80,7 +82,6 @@ def golden_features(img: np.ndarray, cfg: SiftConfig = DEFAULT, params: Descript
     golden pipeline (:func:`golden.descriptor.descriptors`: a feature with extra orientation peaks gives
     several) and the number of features (keypoints) they describe. ``frame`` (a
     :class:`golden.pipeline.GoldenFrame` of ``img``) skips the detection."""
-    from golden.pipeline import run
     fr = run(img, cfg) if frame is None else frame
     idx, _, desc = descriptors(fr.orimag, fr.features, cfg, params)
     xi, yi = feature_positions(fr.features, cfg.kp_frac_bits)[:2]
@@ -314,10 +315,6 @@ def bench_golden(img: np.ndarray, cfg: SiftConfig = DEFAULT, repeats: int = 5,
     ``descriptor_int_s_per_feature``), with ``descriptor_int_ratio`` = int / float. "Per feature" is
     per descriptor (a feature with extra orientation peaks has several). The frame totals and
     ``ratio`` use ``params`` as given."""
-    import dataclasses
-
-    from golden.pipeline import run
-
     img = np.asarray(img, dtype=np.uint8)
     sift = cv2.SIFT_create()
     t_det, t_desc, t_cv, t_cv1 = [], [], [], []

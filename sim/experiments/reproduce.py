@@ -26,12 +26,22 @@ import time
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
-from golden.config import SiftConfig, preset
-from golden.match import MATCH_RATIO
+from golden.config import SiftConfig, orimag_shortfall, preset, sensor_timing
+from golden.descriptor import DESCRIPTOR_PRESETS, DescriptorParams, descriptors
+from golden.descriptor_int import descriptor_records
+from golden.match import MATCH_RATIO, correct_matches, match
+from golden.pipeline import run as golden_run
+from hdl.orimag import cordic_cycles_per_pixel, orimag_budget
+from synth.estimate import estimate
 
-from ..io import PHOTOS, UserError, atomic_output, write_json
+from ..io import PHOTOS, UserError, atomic_output, dense_texture, write_json
+from ..plots import plot_bars, plot_dogs, plot_fifo, plot_matches
+from ..system import compare, golden_frames, run_frames
 from .common import eval_task, out_dir, photo, pool_map, run_verilator
+from .datasets import warp
+from .evaluate import TRANSFORMS, golden_features
 from .tables import PAPER, kp_measured, markdown, table1
 
 __all__ = ["reproduce"]
@@ -46,15 +56,10 @@ def measure_throughput(cfg: SiftConfig, names, area: bool = False) -> dict:
     """One resolution's real-time figures: the camera (sensor timing) streams the bundled photographs
     ``names`` at ``cfg``'s clocks through the whole design in Verilator; what it measured beside the
     configuration (sensor timing, clocks, units), and with ``area`` the Yosys estimate of the design."""
-    from golden.config import orimag_shortfall
-
-    from ..system import compare, golden_frames
-
     frames = [photo(n, cfg.width, cfg.height) for n in names]
     r = run_verilator(frames, cfg)
     ok = all(c["matches_golden"] for c in compare(r, golden_frames(frames, cfg, r)))
     hb, vb = cfg.blanking
-    from golden.config import sensor_timing
     st = r.kp_status
     kp_used = st["cycles_border"] + st["cycles_noncand"] + st["cycles_cand"]
     lost = int(sum(r.camera_lost))
@@ -76,7 +81,6 @@ def measure_throughput(cfg: SiftConfig, names, area: bool = False) -> dict:
     t["realtime"] = bool(t["fps"] is not None and t["fps"] >= 30.0 - 1e-6 and t["clocks_le_100mhz"] and lost == 0
                          and not any(t["fifo_overflow"]) and ok)
     if area:
-        from synth.estimate import estimate
         est = estimate(cfg, ["top"])["total"]
         t["area"] = {k: est[k] for k in ("aluts", "registers", "ram_bits", "mult18")} | {"pct": est["pct"]}
     return t
@@ -90,8 +94,6 @@ def measure_descriptors(cfg: SiftConfig, frames, label: str) -> dict:
     """The feature camera (SiftTop with the descriptor engine) on ``frames`` in Verilator at ``cfg``'s
     clocks: descriptors per frame and per second at the frame rate the camera ran, the engine's cycles,
     what it dropped, and whether every descriptor equals golden.descriptor_int's."""
-    from ..system import compare, golden_frames, run_frames
-
     r = run_frames(frames, cfg, backend="verilator", descriptors=True)
     if r.stop_reason != "done":
         raise UserError(f"simulation stopped early ({r.stop_reason})")
@@ -99,7 +101,6 @@ def measure_descriptors(cfg: SiftConfig, frames, label: str) -> dict:
     checks = compare(r, gold)
     n = [len(d) for d in r.descriptors]
     # with drops the frame differs from golden's; what did come out must still be golden's, byte for byte
-    from golden.descriptor_int import descriptor_records
     emitted_ok = True
     for k, g in enumerate(gold):
         want = {d.tobytes() for d in descriptor_records(g.orimag, g.features, cfg)}
@@ -125,18 +126,6 @@ def reproduce(out, quick: bool = False, workers: int = 1, quiet: bool = False, h
     """Measure everything (see the module docstring) into ``out`` (a directory: report.json, report.md,
     PNG plots); returns the report dictionary. ``workers`` processes run the accuracy experiments;
     ``hd`` adds 1280x720, ``area`` the Yosys estimate of the whole design at each resolution (slow)."""
-    from tqdm import tqdm
-
-    from golden.descriptor import DESCRIPTOR_PRESETS, DescriptorParams, descriptors
-    from golden.match import correct_matches, match
-    from golden.pipeline import run as golden_run
-    from hdl.orimag import cordic_cycles_per_pixel, orimag_budget
-
-    from ..plots import plot_bars, plot_dogs, plot_fifo, plot_matches
-    from ..system import compare
-    from .datasets import warp
-    from .evaluate import TRANSFORMS, golden_features
-
     out = out_dir(out)
     quick = bool(quick)
     t_start = time.perf_counter()
@@ -203,7 +192,6 @@ def reproduce(out, quick: bool = False, workers: int = 1, quiet: bool = False, h
     # 3b. the feature camera: descriptors on chip, the photographs and two dense frames at 320x240
     step(3)
     t0 = time.perf_counter()
-    from ..io import dense_texture
     dcfg = fcfg if quick else full
     desc_hw = {"photographs": measure_descriptors(dcfg, [photo(n, dcfg.width, dcfg.height) for n in
                                                           (PHOTOS[:2] if quick else PHOTOS)], "photographs")}

@@ -14,6 +14,7 @@ from golden.match import MATCH_RATIO
 
 from ..io import PHOTOS, UserError, write_json
 from ..plots import plot_sweep_bits, plot_sweep_fifo
+from .evaluate import TRANSFORMS
 from .explore import explore, parse_space, read_space
 from .tables import pct
 
@@ -120,7 +121,6 @@ def sweep_dog_bits(out, w: int, h: int, bits: list, quick: bool = False, ratio: 
                     "repeatability": g["repeatability"]})
         print(f"DoG {pt.label}: {g['features_per_frame']:.0f} features/frame, {g['matches']} matches, "
               f"{pct(g['correct_rate'])} correct")
-    from .evaluate import TRANSFORMS
     trs = list(space.accuracy["transforms"])
     res = {"size": f"{w}x{h}", "images": space.accuracy["images"], "transforms": trs, "ratio": ratio, "points": pts,
            "transforms_def": {t: TRANSFORMS[t] for t in trs}}

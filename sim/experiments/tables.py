@@ -10,6 +10,8 @@ paper's per-word classes; :func:`markdown` writes ``report.md`` from the report 
 from __future__ import annotations
 
 from golden.config import SiftConfig
+from hdl.kp import kp_cycles
+from hdl.orimag import orimag_budget
 
 __all__ = ["PAPER", "kp_measured", "table1", "markdown", "pct", "fmt_dropped"]
 
@@ -42,7 +44,6 @@ KEYPOINT_FRACTION, FEATURE_FRACTION = 0.01, 0.05
 # ---------------------------------------------------------------- Table I
 def kp_measured(status: dict, cfg) -> dict:
     """Kp cycles per DoG word class from the simulated counters (``hdl.top.KP_STATUS``)."""
-    from hdl.kp import kp_cycles
     KP_CYCLES = kp_cycles(cfg)
     def div(a, b):
         return a / b if b else None
@@ -68,8 +69,6 @@ def kp_measured(status: dict, cfg) -> dict:
 
 def table1(cfg: SiftConfig, kp: dict, dog_period: float, sw_s_per_feature: float | None) -> list[dict]:
     """Rows of Table I: required gain (IV-B1 formula) and achieved gain / measured figure per block."""
-    from hdl.orimag import orimag_budget
-
     P = sum(cfg.octave_size(o)[0] * cfg.octave_size(o)[1] for o in range(cfg.octaves))
     w0, h0 = cfg.octave_size(0)
     fps, pix = cfg.fps, cfg.pixel_clock_hz

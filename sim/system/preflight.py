@@ -21,6 +21,7 @@ still lose words to bursts (the FIFOs' depth decides that, and the run's counter
 from __future__ import annotations
 
 from golden.config import PRESETS, SiftConfig, orimag_shortfall
+from hdl.kp import kp_cycles
 
 __all__ = ["kp_lower_bound", "preflight", "suggestion"]
 
@@ -29,8 +30,6 @@ def kp_lower_bound(cfg: SiftConfig, octaves, stats=None) -> int:
     """Fewest Kp cycles the DoG words of ``octaves`` of one frame can take: per word class of
     :func:`hdl.kp.kp_cycles`, from ``stats`` (golden's per-octave :class:`~golden.kp.KpStats`) or, without
     them, with every interior word a quick reject."""
-    from hdl.kp import kp_cycles
-
     c = kp_cycles(cfg)
     total = 0
     for o in octaves:

@@ -14,6 +14,8 @@ import threading
 import time
 import warnings
 
+from tqdm import tqdm
+
 from ...io import UserError, atomic_output, check_writable, write_json
 from .keys import canonical_json, plan
 from .pareto import write_front
@@ -104,7 +106,7 @@ def parse_cluster(spec) -> tuple[str, object]:
 @contextlib.contextmanager
 def _client(spec):
     try:
-        from distributed import Client, LocalCluster
+        from distributed import Client, LocalCluster  # heavy: only for explore's cluster (~0.4 s)
     except ImportError:
         raise UserError("explore needs dask.distributed (pip install distributed)") from None
     kind, arg = parse_cluster(spec)
@@ -214,8 +216,6 @@ def explore(space: Space, out, cluster=None, progress: bool = True) -> dict:
     the timings. Returns ``{"rows": [line per point, SPACE order], "measured", "skipped", "tasks",
     "failed": {label: error}, "wall_s", "workers"}``. Nothing is written before the SPACE, its inputs,
     the output directory and (when there is something to measure) the cluster are known to be good."""
-    from tqdm import tqdm
-
     planned = plan(space)
     parse_cluster(cluster)
     out = pathlib.Path(out)
@@ -274,7 +274,7 @@ def explore(space: Space, out, cluster=None, progress: bool = True) -> dict:
 
 
 def _run(client, todo, existing, fout, bar, timings) -> tuple[int, dict]:
-    from distributed import as_completed
+    from distributed import as_completed  # heavy: only for explore's cluster
 
     futures, waiting, results, failed = {}, {}, {}, {}
     pending = {pl.key: set() for pl in todo}

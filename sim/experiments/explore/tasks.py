@@ -18,10 +18,18 @@ import threading
 import time
 from importlib.metadata import version
 
+from amaranth.back import rtlil
+
+from hdl.dog import frame_cycles as dog_frame_cycles
+from hdl.orimag import orimag_budget
+from synth.estimate import estimate
 from synth.verilog import build_block
 
+from ...backends.verilator import build_listener
 from ...io import bundled
 from ..common import run_verilator
+from ..datasets import Homography, Pair, warp
+from ..evaluate import golden_features, pool, score_pair
 from ..tables import kp_measured
 from .keys import ROOT, VERSIONS, _check_code, _Planned, _sha, canonical_json, canonical_rtlil
 
@@ -51,7 +59,7 @@ def _fault() -> None:
 
 def _quiet_threads():
     try:
-        import cv2
+        import cv2  # local: guarded, a worker without OpenCV still runs
         cv2.setNumThreads(1)
     except ImportError:
         pass
@@ -61,9 +69,6 @@ def accuracy_task(cfg, params, image, transforms, ratios, tol, code):
     """Golden features of ``image`` and of each of its warps (the development set's pairs of that
     photograph, :mod:`sim.experiments.datasets`, at the configured size), scored at each ratio
     (:func:`sim.experiments.evaluate.score_pair`)."""
-    from ..datasets import Homography, Pair, warp
-    from ..evaluate import golden_features, score_pair
-
     _check_code("accuracy", code)
     _fault()
     _quiet_threads()
@@ -107,10 +112,8 @@ BUILD_TOPIC = "siftrtl-build"
 def _forward_builds():
     """In a Dask worker: send the progress of Verilator builds to the client (see :class:`_BuildStatus`)
     instead of the worker's stderr, which the client's progress bar shares."""
-    from ...backends.verilator import build_listener
-
     try:
-        from distributed import get_worker
+        from distributed import get_worker  # heavy: only inside a Dask worker
         worker = get_worker()
     except (ImportError, ValueError):
         worker = None
@@ -128,8 +131,6 @@ def _forward_builds():
 
 def design_task(cfg, block, code):
     """The design hash of ``block`` for ``cfg``: sha256 of its canonical RTLIL (:func:`canonical_rtlil`)."""
-    from amaranth.back import rtlil
-
     _check_code("area", code)
     t0 = time.perf_counter()
     text = rtlil.convert(build_block(block, cfg), name=block, emit_src=False)
@@ -183,8 +184,6 @@ def area_task(cfg, block, design, code):
 
 def _area_main():
     """Subprocess of :func:`area_task`: a pickled ``(cfg, block)`` on stdin, one JSON row on stdout."""
-    from synth.estimate import estimate
-
     parent = os.getppid()
 
     def orphan_watch():            # the worker died: take Yosys (our process group) down with us
@@ -203,8 +202,6 @@ def _area_main():
 
 # ------------------------------------------------------------------------------------------ reduce
 def _pool_accuracy(parts: list, ratios) -> dict:
-    from ..evaluate import pool
-
     rows = [part["pairs"][t] for part in sorted(parts, key=lambda q: q["image"]) for t in sorted(part["pairs"])]
     pooled = pool(rows)
     out = {}
@@ -221,8 +218,6 @@ def _pool_accuracy(parts: list, ratios) -> dict:
 
 
 def _reduce_cycles(cfg, parts: list) -> dict:
-    from hdl.dog import frame_cycles as dog_frame_cycles
-
     per_frame, counters = [], {}
     mins = ("cand_cycles_min", "check_cycles_min")
     maxs = ("cand_cycles_max", "check_cycles_max")
@@ -274,8 +269,6 @@ def clocks_needed(cfg, frame_cycles: float, kp_cycles_per_frame: float | None, f
     """The clocks ``fps`` frames/s needs: pixel = frame cycles x fps; OriMag = the busiest CORDIC's cycles
     per frame (``hdl.orimag.orimag_budget``) x fps; Kp = its measured cycles per frame (cycles per DoG
     word x words per frame) x fps, the average rate (the FIFOs absorb the bursts, see ``fifo_max``)."""
-    from hdl.orimag import orimag_budget
-
     om = max(b["cycles_needed"] for b in orimag_budget(cfg))
     return {"pixel_hz": frame_cycles * fps, "orimag_hz": om * fps,
             "kp_hz": None if kp_cycles_per_frame is None else kp_cycles_per_frame * fps}
@@ -284,8 +277,6 @@ def clocks_needed(cfg, frame_cycles: float, kp_cycles_per_frame: float | None, f
 def throughput(cfg, cycles: dict, fps: float = TARGET_FPS) -> dict:
     """Frames/s at the configured clocks (pixel-paced, and the limit each of OriMag and Kp sets) and the
     clocks ``fps`` frames/s would need."""
-    from hdl.orimag import orimag_budget
-
     fc, kpf = cycles["frame_cycles"], cycles["kp_cycles_per_frame"]
     om = max(b["cycles_needed"] for b in orimag_budget(cfg))
     limits = {"pixel": fps_at_clocks(cfg, fc), "orimag": cfg.orimag_hz / om if om else None,
