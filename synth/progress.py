@@ -11,8 +11,6 @@ import sys
 import threading
 import time
 
-from tqdm import tqdm
-
 __all__ = ["BlockProgress", "fmt_elapsed"]
 
 
@@ -35,6 +33,9 @@ class BlockProgress:
     (default 60) while it runs. Each finished block gets one line with its time."""
 
     def __init__(self, blocks, *, desc="synth", file=None, disable=False, tick=None):
+        # heavy: kept off `siftrtl --help` (the CLI imports this module): tqdm, ~20 ms
+        from tqdm import tqdm
+
         self.file = sys.stderr if file is None else file
         self.tty = bool(getattr(self.file, "isatty", lambda: False)())
         self.tick = tick if tick is not None else (1.0 if self.tty else 60.0)

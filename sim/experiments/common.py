@@ -11,10 +11,7 @@ import numpy as np
 from golden.config import ConfigError, SiftConfig
 from golden.descriptor import DEFAULT_PARAMS
 
-from ..backends.verilator import VerilatorBuildError, VerilatorNotFound
 from ..io import UserError, bundled, check_writable
-from ..system import run_frames
-from .evaluate import evaluate
 
 __all__ = ["photo", "worst_case_frames", "make_config", "run_verilator", "eval_task", "pool_map", "out_dir"]
 
@@ -40,9 +37,12 @@ def make_config(**kw) -> SiftConfig:
 
 
 def run_verilator(frames, cfg):
+    # heavy: kept off `siftrtl --help` (which imports this module): sim.system: amaranth.sim
+    from ..system import run_frames
     try:
         run = run_frames(frames, cfg, backend="verilator")
     except Exception as e:
+        from ..backends.verilator import VerilatorBuildError, VerilatorNotFound  # heavy: as run_frames
         if isinstance(e, (VerilatorNotFound, VerilatorBuildError)):
             raise UserError(f"verilator: {str(e).splitlines()[0]}") from None
         raise
@@ -56,6 +56,8 @@ def run_verilator(frames, cfg):
 def eval_task(task):
     """``(name, cfg, params or None, set_name, images or None, transforms or None)`` -> ``(name, result,
     seconds)`` of :func:`sim.experiments.evaluate.evaluate` (golden and OpenCV at every ratio)."""
+    # heavy: kept off `siftrtl --help` (which imports this module): evaluate: datasets, skimage
+    from .evaluate import evaluate
     name, cfg, params, set_name, images, transforms = task
     t0 = time.perf_counter()
     res = evaluate(set_name, images=images, transforms=transforms, cfg=cfg,

@@ -14,8 +14,6 @@ import threading
 import time
 import warnings
 
-from tqdm import tqdm
-
 from ...io import UserError, atomic_output, check_writable, write_json
 from .keys import canonical_json, plan
 from .pareto import write_front
@@ -216,6 +214,9 @@ def explore(space: Space, out, cluster=None, progress: bool = True) -> dict:
     the timings. Returns ``{"rows": [line per point, SPACE order], "measured", "skipped", "tasks",
     "failed": {label: error}, "wall_s", "workers"}``. Nothing is written before the SPACE, its inputs,
     the output directory and (when there is something to measure) the cluster are known to be good."""
+    # heavy: kept off `siftrtl --help` (which imports this module): ~20 ms
+    from tqdm import tqdm
+
     planned = plan(space)
     parse_cluster(cluster)
     out = pathlib.Path(out)

@@ -19,7 +19,6 @@ from golden.match import MATCH_RATIO
 from synth.verilog import BLOCKS
 
 from ...io import DATA, PHOTOS, RATIO_RANGE, UserError, check_ratio
-from ..evaluate import TRANSFORMS
 
 __all__ = ["MEASUREMENTS", "OBJECTIVES", "SPACES", "Point", "Space", "space_names", "read_space", "load_space",
            "parse_space"]
@@ -233,6 +232,9 @@ def parse_space(doc: dict, origin: str = "SPACE", *, sets: dict | None = None, m
     """Validate a SPACE document and expand it into points (see :mod:`sim.experiments.explore`). Every mistake
     raises :class:`UserError` with one line naming ``origin`` and the problem. ``sets`` (``--set``) are
     [base] fields; ``measure``, ``images``, ``frames``, ``batch``, ``quick`` override the file."""
+    # heavy: kept off `siftrtl --help` (which imports this module): evaluate: datasets, skimage
+    from ..evaluate import TRANSFORMS
+
     pre = f"SPACE {origin}:"
     for k in doc:
         if k not in TOP_KEYS:

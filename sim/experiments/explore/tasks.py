@@ -25,11 +25,8 @@ from hdl.orimag import orimag_budget
 from synth.estimate import estimate
 from synth.verilog import build_block
 
-from ...backends.verilator import build_listener
 from ...io import bundled
 from ..common import run_verilator
-from ..datasets import Homography, Pair, warp
-from ..evaluate import golden_features, pool, score_pair
 from ..tables import kp_measured
 from .keys import ROOT, VERSIONS, _check_code, _Planned, _sha, canonical_json, canonical_rtlil
 
@@ -69,6 +66,10 @@ def accuracy_task(cfg, params, image, transforms, ratios, tol, code):
     """Golden features of ``image`` and of each of its warps (the development set's pairs of that
     photograph, :mod:`sim.experiments.datasets`, at the configured size), scored at each ratio
     (:func:`sim.experiments.evaluate.score_pair`)."""
+    # heavy: kept off `siftrtl --help` (which imports this module): datasets: skimage
+    from ..datasets import Homography, Pair, warp
+    from ..evaluate import golden_features, score_pair  # heavy: as datasets
+
     _check_code("accuracy", code)
     _fault()
     _quiet_threads()
@@ -112,6 +113,9 @@ BUILD_TOPIC = "siftrtl-build"
 def _forward_builds():
     """In a Dask worker: send the progress of Verilator builds to the client (see :class:`_BuildStatus`)
     instead of the worker's stderr, which the client's progress bar shares."""
+    # heavy: kept off `siftrtl --help` (which imports this module): amaranth.sim
+    from ...backends.verilator import build_listener
+
     try:
         from distributed import get_worker  # heavy: only inside a Dask worker
         worker = get_worker()
@@ -202,6 +206,9 @@ def _area_main():
 
 # ------------------------------------------------------------------------------------------ reduce
 def _pool_accuracy(parts: list, ratios) -> dict:
+    # heavy: kept off `siftrtl --help` (which imports this module): evaluate: datasets, skimage
+    from ..evaluate import pool
+
     rows = [part["pairs"][t] for part in sorted(parts, key=lambda q: q["image"]) for t in sorted(part["pairs"])]
     pooled = pool(rows)
     out = {}
