@@ -25,7 +25,8 @@ OV7725's QVGA timing at 30 frames/s), ``kp`` (``cfg.kp_hz``, 75 MHz) and ``orima
 * Status outputs: ``camera_status`` and ``fifo[o]`` (pixel domain); ``kp_stats[k]`` (Kp core k's cycle
   accounting, snapshot into the pixel domain); ``busy_pixel`` / ``busy_kp`` / ``busy_orimag`` (each in its
   own domain: the design will still produce output without more input; read by the simulators to
-  know when a run is over, never used as logic).
+  know when a run is over, never used as logic). The status ports, their layouts, domains and decoders
+  are the table :data:`hdl.status.STATUS`, from which their members here and :func:`port_domains` derive.
 * Parallelism from the configuration: ``cfg.cordic_units`` CORDIC modules per group
   (:mod:`hdl.orimag.block`) and ``cfg.kp_cores`` Kp cores (:mod:`hdl.kp.block`); at 1 each, the paper's
   design.
@@ -34,7 +35,7 @@ OV7725's QVGA timing at 30 frames/s), ``kp`` (``cfg.kp_hz``, 75 MHz) and ``orima
 from __future__ import annotations
 
 from amaranth.hdl import Cat, DomainRenamer, Module
-from amaranth.lib import data, stream, wiring
+from amaranth.lib import stream, wiring
 from amaranth.lib.wiring import In, Out
 
 from golden.config import SiftConfig
@@ -46,34 +47,33 @@ from .descriptor import DescriptorEngine, check_params
 from .dog import DoGBlock
 from .kp import KpBlock
 from .layouts import (
-    DESC_STATUS_INIT,
-    KP_STATS_INIT,
-    camera_monitor_layout,
     camera_signature,
-    desc_status_layout,
     descriptor_layout,
-    fifo_monitor_layout,
     frame_count_bits,
-    kp_stats_layout,
     orimag_layout,
     pixel_layout,
     tagged_feature_layout,
 )
 from .orimag import OriMag
+from .status import STATUS, status_port
 
-__all__ = ["SiftTop", "port_domains", "DOMAINS"]
+__all__ = ["SiftTop", "port_domains", "DOMAINS", "STREAM_DOMAINS"]
 
 #: The top level's clock domains (the module docstring).
 DOMAINS = ("pixel", "kp", "orimag")
 
 
+#: Clock domain of each stream port of :class:`SiftTop` (``orimag`` an array: ``orimag__<o>``).
+STREAM_DOMAINS = {"camera": "pixel", "features": "kp", "descriptors": "orimag", "orimag": "orimag"}
+
+
 def port_domains(cfg) -> dict:
-    """Clock domain of every port of :class:`SiftTop` (for the simulation backends)."""
-    d = {"camera": "pixel", "features": "kp", "camera_status": "pixel", "fifo": "pixel", "kp_stats": "pixel",
-         "busy_pixel": "pixel", "busy_kp": "kp", "busy_orimag": "orimag",
-         "descriptors": "orimag", "desc_status": "orimag"}
-    for o in range(cfg.octaves):
-        d[f"orimag__{o}"] = "orimag"
+    """Clock domain of every port of :class:`SiftTop` (for the simulation backends): the streams
+    (:data:`STREAM_DOMAINS`), the status ports (:data:`hdl.status.STATUS`) and ``busy_<domain>``."""
+    d = {k: v for k, v in STREAM_DOMAINS.items() if k != "orimag"}
+    d |= {p.name: p.domain for p in STATUS}
+    d |= {f"busy_{dom}": dom for dom in DOMAINS}
+    d |= {f"orimag__{o}": STREAM_DOMAINS["orimag"] for o in range(cfg.octaves)}
     return d
 
 
@@ -98,18 +98,21 @@ class SiftTop(wiring.Component):
             "camera": In(camera_signature()),
             "orimag": Out(stream.Signature(orimag_layout(cfg))).array(cfg.octaves),
             "features": Out(stream.Signature(tagged_feature_layout(cfg))),
-            "camera_status": Out(camera_monitor_layout(frame_count_bits(cfg))),
-            "fifo": Out(data.ArrayLayout(fifo_monitor_layout(max(cfg.fifo_depths), frame_bits=frame_count_bits(cfg)),
-                                         cfg.octaves)),
-            "kp_stats": Out(data.ArrayLayout(kp_stats_layout(), self.cores), init=[KP_STATS_INIT] * self.cores),
+            **self._status_members(descriptors=False),
             "busy_pixel": Out(1),
             "busy_kp": Out(1),
             "busy_orimag": Out(1),
         }
         if descriptors:
             members["descriptors"] = Out(stream.Signature(descriptor_layout(cfg)))
-            members["desc_status"] = Out(desc_status_layout(cfg), init=DESC_STATUS_INIT)
+            members |= self._status_members(descriptors=True)
         super().__init__(members)
+
+    def _status_members(self, descriptors: bool) -> dict:
+        """The status ports (:data:`hdl.status.STATUS`) that exist without the descriptor engine, or with
+        ``descriptors`` the ones only it adds."""
+        return {p.name: Out(p.shape(self.cfg), init=p.init_value(self.cfg))
+                for p in STATUS if p.descriptors == descriptors}
 
     def elaborate(self, platform):
         cfg = self.cfg
@@ -121,7 +124,7 @@ class SiftTop(wiring.Component):
         m.submodules.kp_block = kpb = KpBlock(cfg, pixel_domain="pixel", kp_domain="kp")
         stats_shape = self.signature.members["kp_stats"].shape
         m.submodules.kp_stats_sync = snap = StatusSnapshot(stats_shape, src_domain="kp", dst_domain="pixel",
-                                                           init=[KP_STATS_INIT] * self.cores)
+                                                           init=status_port("kp_stats").init_value(cfg))
 
         wiring.connect(m, wiring.flipped(self.camera), cam.i)
         wiring.connect(m, cam.o, dog.i)
