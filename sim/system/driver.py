@@ -35,11 +35,12 @@ from golden.features import DESCRIPTOR_DTYPE, FEATURE_DTYPE, sort_descriptors
 from golden.kp import detect
 from golden.orimag import cut_pixels
 from hdl.clocking import ClockedTop
-from hdl.layouts import TOTAL_BITS, desc_status_layout, descriptor_layout, feature_layout
+from hdl.layouts import TOTAL_BITS, descriptor_layout, feature_layout
+from hdl.status import status_port, status_ports
 from hdl.top import DOMAINS, SiftTop, port_domains
 
 from ..backends import Monitors, RunSpec, Schedule, Stop, Vcd, simulate
-from ..backends.plan import field_columns, unpack
+from ..backends.plan import field_columns
 from ..frames import frame_packed
 from .camera import START_EDGE, camera_times
 
@@ -160,16 +161,16 @@ def run_frames(frames, cfg: SiftConfig, *, backend: str = "verilator", vcd: str 
     res = _run(dut, cfg, len(frames), words, times, backend=backend, vcd=vcd, every=every,
                max_cycles=max_cycles, reset=reset, descriptors=descriptors)
     win = _window(res, cfg, len(frames), times, every, reset)
-    camera, frames_in = _decode_camera(res, top, cfg, win)
+    camera, frames_in = _decode_camera(res, cfg, win)
     cuts = _cuts(cfg, camera["camera_lost"])
-    fifo = _decode_fifo(res, top, cfg, win, cuts, frames_in)
+    fifo = _decode_fifo(res, cfg, win, cuts, frames_in)
     kp_frames = _kp_frames(cfg, win, cuts, fifo["kp_words"])
     orimag = _decode_orimag(res, cfg, win, cuts)
     features = _decode_features(res, cfg, win, kp_frames)
     desc = _decode_descriptors(res, top, cfg, win, kp_frames, orimag["orimag"], features["features"]) \
         if descriptors else {}
     return SystemRun(cfg=cfg, backend=backend, n_frames=win.n, first_frame=win.first_frame,
-                     kp_status=_decode_kp_stats(res, top), **camera, **fifo, **orimag, **features, **desc,
+                     kp_status=_decode_kp_stats(res, cfg), **camera, **fifo, **orimag, **features, **desc,
                      cycles=dict(res.cycles), wall_s=res.wall_s, sim_s=res.sim_s, build_s=res.build_s,
                      stop_reason=res.stop_reason)
 
@@ -194,10 +195,9 @@ def _stimulus(frames, cfg: SiftConfig, times=None):
 def _run(dut, cfg: SiftConfig, n: int, words, times, *, backend, vcd, every, max_cycles, reset, descriptors):
     """Simulate the camera stimulus until the design is quiet; its :class:`sim.backends.SimResult`."""
     outputs = {f"orimag__{o}": None for o in range(cfg.octaves)} | {"features": None}
-    monitors = ["camera_status", "fifo", "kp_stats"]
+    monitors = [p.name for p in status_ports(descriptors)]        # every status port (hdl.status.STATUS)
     if descriptors:
         outputs["descriptors"] = None
-        monitors.append("desc_status")
     if max_cycles is None:
         # the camera's frames plus three frame times to drain, in edges of the fastest clock
         max_cycles = int((n + 3) * max(cfg.clocks.values()) / cfg.frame_rate) + 100_000
@@ -233,18 +233,19 @@ def _window(res, cfg: SiftConfig, n: int, times, every: int, reset) -> _Window:
     return _Window(n, every, first_frame, t_after, ok)
 
 
-def _columns(res, top, name: str, win: _Window):
-    """``(counted samples as {field path: array}, final value)`` of the pixel-domain monitor ``name``."""
-    shape = top.signature.members[name].shape
-    cols = {k: v[win.ok] for k, v in field_columns(shape, res.monitors[name]).items()}
-    return cols, unpack(shape, res.monitor_final[name])
+def _columns(res, cfg: SiftConfig, name: str, win: _Window):
+    """``(counted samples as {field path: array}, final value)`` of the pixel-domain monitor ``name``: the
+    samples by field, the final value by its entry's decoder (:data:`hdl.status.STATUS`)."""
+    port = status_port(name)
+    cols = {k: v[win.ok] for k, v in field_columns(port.shape(cfg), res.monitors[name]).items()}
+    return cols, port.decode(cfg, res.monitor_final[name])
 
 
-def _decode_camera(res, top, cfg: SiftConfig, win: _Window):
+def _decode_camera(res, cfg: SiftConfig, win: _Window):
     """The ``camera_status`` monitor: pixels lost per frame (the count the camera interface keeps per frame;
     all of a frame before the reset), its total and overrun flag, the frame period in pixel cycles; and
     the samples of the count of frames that entered the DoG block."""
-    col, fin = _columns(res, top, "camera_status", win)
+    col, fin = _columns(res, cfg, "camera_status", win)
     m = win.n - win.first_frame                  # frames the camera interface counts from its (last) reset
     lost = _last_per_index(col[("frames",)] - 1, col[("lost_frame",)], m, None)
     if 1 <= fin["frames"] <= m:
@@ -277,11 +278,11 @@ def _kp_frames(cfg: SiftConfig, win: _Window, cuts: list, kp_words: list) -> lis
     return [[k for k in _dog_frames(win, cuts, o) if kp_words[k][o] > 0] for o in range(cfg.octaves)]
 
 
-def _decode_fifo(res, top, cfg: SiftConfig, win: _Window, cuts: list, frames_in) -> dict:
+def _decode_fifo(res, cfg: SiftConfig, win: _Window, cuts: list, frames_in) -> dict:
     """The ``fifo`` monitor (the DoG->Kp FIFOs): per camera frame and octave the maximum occupancy, the
     words dropped and the words written (the prefix Kp received); the totals and flags since reset; the
     sampled levels."""
-    col, fin = _columns(res, top, "fifo", win)
+    col, fin = _columns(res, cfg, "fifo", win)
     fifo_max, fifo_drop, kp_words = ([[0] * cfg.octaves for _ in range(win.n)] for _ in range(3))
     for o in range(cfg.octaves):
         fr = col[(o, "frames")] - 1
@@ -309,9 +310,9 @@ def _at_frame_end(samples, final, sel, last: bool) -> int:
     return int(final) if last else (int(samples[sel[-1]]) if len(sel) else 0)
 
 
-def _decode_kp_stats(res, top) -> dict:
-    """The ``kp_stats`` monitor at the end of the run, summed over the Kp cores."""
-    return _sum_stats(unpack(top.signature.members["kp_stats"].shape, res.monitor_final["kp_stats"]))
+def _decode_kp_stats(res, cfg: SiftConfig) -> dict:
+    """The ``kp_stats`` monitor at the end of the run, summed over the Kp cores (its decoder)."""
+    return status_port("kp_stats").decode(cfg, res.monitor_final["kp_stats"])
 
 
 def _decode_orimag(res, cfg: SiftConfig, win: _Window, cuts: list) -> dict:
@@ -387,8 +388,7 @@ def _decode_descriptors(res, top, cfg: SiftConfig, win: _Window, kp_frames, orim
     words = [int(v) for v, ok in zip(res.outputs["descriptors"], keep) if ok]
     recs, ends = _descriptor_records(words, np.asarray(res.transfer_cycles["descriptors"])[keep], cfg)
     desc = _descriptors_per_frame(recs, kp_frames, win.n)
-    status = unpack(top.signature.members["desc_status"].shape, res.monitor_final["desc_status"])
-    status = {k: (list(v) if isinstance(v, list) else int(v)) for k, v in status.items()}
+    status = status_port("desc_status").decode(cfg, res.monitor_final["desc_status"])
     return {"descriptors": desc, "desc_status": status, "desc_cycles": _desc_cycles(status, ends),
             "params": top.params,
             "desc_lost": [undescribed(orimag[k], features[k], desc[k], cfg, top.params) for k in range(win.n)]}
@@ -465,17 +465,6 @@ def instance_ranks(keys, thetas) -> list[int]:
     return rank
 
 
-def _sum_stats(stats: list) -> dict:
-    """Kp cycle accounting of all cores as one: counts added, minima and maxima combined."""
-    out = {}
-    for k in stats[0]:
-        if k == "outcomes":
-            continue
-        vals = [int(s[k]) for s in stats]
-        out[k] = min(vals) if k.endswith("_min") else max(vals) if k.endswith("_max") else sum(vals)
-    return out
-
-
 def undescribed(orimag, feats, desc, cfg: SiftConfig, params) -> int:
     """How many features of ``feats`` (one frame's, FEATURE_DTYPE) the records ``desc`` (DESCRIPTOR_DTYPE,
     ranked per instance as :func:`run_frames` gives them) leave without every descriptor: each feature
@@ -550,7 +539,7 @@ def saturated(run: SystemRun) -> list[str]:
         elif per != v:
             out.append(f"FIFO {o} dropped: frames add up to {per}, the counter says {v}")
     if run.desc_status is not None:
-        lay = desc_status_layout(run.cfg)
+        lay = status_port("desc_status").block_layout(run.cfg)
         total = 0
         for name in ("dropped_full", "dropped_late"):
             total += run.desc_status[name]
