@@ -13,13 +13,16 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import cached_property
+from types import MappingProxyType
 
 import numpy as np
 
 __all__ = ["ConfigError", "SiftConfig", "MAX_FRAME_SIDE", "MAX_FRAME_PIXELS", "integer_gaussian_kernel", "DEFAULT",
-           "PRESETS", "preset",
+           "FIELD_GROUPS", "FIELD_GROUP_TITLES", "GROUP_TYPES", "field_group",
+           "Preset", "PRESET_TABLE", "PRESETS", "preset", "preset_entry",
            "SENSOR_TIMING", "sensor_timing", "orimag_backlog", "orimag_shortfall"]
 
 
@@ -133,13 +136,70 @@ def orimag_shortfall(cfg: "SiftConfig", group: int) -> str | None:
     return None
 
 
+#: The groups of :class:`SiftConfig` fields, in the dataclass's order: group name -> its fields (every
+#: field in exactly one). Each group is a read-only view of the configuration (``cfg.sensor`` ...,
+#: :class:`SiftConfig`); the fields stay flat (``cfg.width``, ``--set width=640``).
+FIELD_GROUPS: dict[str, tuple[str, ...]] = {
+    "sensor": ("width", "height", "fps", "pixel_hz", "h_blank", "v_blank", "kp_hz", "orimag_hz"),
+    "dog": ("octaves", "scales", "sigma0", "sigma_in", "kernel_taps", "coef_max", "norm_bits", "seed_scale",
+            "orimag_scale", "dog_bits", "dog_signed", "dog_frac_bits", "row_frac_bits", "dog_round_bits"),
+    "orimag": ("cordic_iterations", "cordic_int_bits", "cordic_frac_bits", "mag_bits", "ori_bins", "ori_frac_bits",
+               "cordic_units"),
+    "kp": ("kp_int_bits", "kp_frac_bits", "kp_border", "extremum_threshold", "extremum_tiebreak",
+           "contrast_threshold", "edge_r", "max_moves", "refine_margin", "window_rows", "refine", "stability",
+           "kp_cores"),
+    "descriptor_engine": ("desc_guard_rows",),
+    "buffers": ("fifo_depths", "desc_window_rows", "desc_queue_depth"),
+}
+#: What each group of :data:`FIELD_GROUPS` holds, for listings (``--set`` help, ``summary(grouped=True)``).
+FIELD_GROUP_TITLES = {
+    "sensor": "sensor and clocks",
+    "dog": "scale space and DoG",
+    "orimag": "OriMag (CORDIC)",
+    "kp": "Kp (detection and stability)",
+    "descriptor_engine": "descriptor engine",
+    "buffers": "buffers (FIFOs, windows, queues)",
+}
+
+
+def field_group(name: str) -> str:
+    """The group of :data:`FIELD_GROUPS` that :class:`SiftConfig` field ``name`` is in (KeyError if none)."""
+    for group, names in FIELD_GROUPS.items():
+        if name in names:
+            return group
+    raise KeyError(name)
+
+
+def _group_view(group: str) -> property:
+    def view(self):
+        return GROUP_TYPES[group](**{f: getattr(self, f) for f in FIELD_GROUPS[group]})
+
+    view.__doc__ = f"The {FIELD_GROUP_TITLES[group]} fields, read-only: ``{', '.join(FIELD_GROUPS[group])}``."
+    return property(view)
+
+
 @dataclass(frozen=True)
 class SiftConfig:
-    """Every parameter of the pipeline; validated on construction (raises :class:`ConfigError`)."""
+    """Every parameter of the pipeline; validated on construction (raises :class:`ConfigError`).
 
-    # --- image and scale space (IV-A, IV-B1) ---
+    The fields come in the groups of :data:`FIELD_GROUPS`, in that order; each group is also a
+    read-only view (``cfg.sensor``, ``cfg.dog``, ``cfg.orimag``, ``cfg.kp``, ``cfg.descriptor_engine``,
+    ``cfg.buffers``: a frozen dataclass of that group's values). The fields themselves stay flat:
+    ``cfg.width``, ``replace(width=...)`` and ``--set width=...`` name them directly."""
+
+    # === sensor: the camera and the clocks (hdl.camera, hdl.top; README "Camera and throughput") ===
     width: int = 320
     height: int = 240
+    fps: float = 30.0
+    pixel_hz: float | None = None   #: None = the sensor's (width + h_blank) * (height + v_blank) * fps
+    h_blank: int | None = None      #: pixel clocks of horizontal blanking per line; None = SENSOR_TIMING
+    v_blank: int | None = None      #: lines of vertical blanking per frame; None = SENSOR_TIMING
+    #: 75 MHz: the default detector (signed DoG: both blob polarities) gives Kp about twice the paper's
+    #: candidates, which at the paper's 50 MHz overflow octaves 1-2's FIFOs; ``--preset paper``
+    #: keeps 50 MHz (docs/design.md "Deviations from the paper")
+    kp_hz: float = 75e6
+    orimag_hz: float = 100e6
+    # === dog: scale space and DoG (IV-A, IV-B1, IV-C1, Fig. 5) ===
     octaves: int = 3
     scales: int = 6                 #: Gaussian images per octave (s + 3 with s = 3 intervals)
     sigma0: float = 0.8             #: total blur of G0 in octave pixels (docs/design.md "DoG block")
@@ -149,7 +209,6 @@ class SiftConfig:
     norm_bits: int = 16             #: width of the 1/N multiplier constant (multiply-and-shift)
     seed_scale: int = 2             #: G index (of octave n) decimated by 2 to feed octave n+1
     orimag_scale: int = 2           #: G index per octave sent to OriMag (configuration 12)
-    # --- DoG (IV-C1, Fig. 5) ---
     #: 9 bits signed at LSB 1/8 (+-32 grey levels; docs/design.md "Deviations from the paper"); the paper's is 5 bits
     #: unsigned (``--preset paper``); with dog_signed, 9 + dog_frac_bits bits are lossless
     dog_bits: int = 9
@@ -168,14 +227,17 @@ class SiftConfig:
     #: once, ``D = (F(s+1) - F(s) + 2**(k-1)) >> k`` (floor shift, ``k = dog_round_bits``), instead of
     #: subtracting two already-rounded values. 0 = subtract values already at the DoG LSB.
     dog_round_bits: int = 4
-    # --- OriMag (IV-C2) ---
+    # === orimag: gradient orientation and magnitude, CORDIC (IV-C2) ===
     cordic_iterations: int = 5
     cordic_int_bits: int = 11
     cordic_frac_bits: int = 8
     mag_bits: int = 10
     ori_bins: int = 36
     ori_frac_bits: int = 8          #: fraction bits of the angle accumulator, in bins
-    # --- Kp (III-B, IV-C3) ---
+    #: CORDIC modules for octave 0 and for the octaves 1.. they share (with one octave, only the first counts;
+    #: one each is the paper's design)
+    cordic_units: tuple = (1, 1)
+    # === kp: keypoint detection and stability (III-B, IV-C3) ===
     kp_int_bits: int = 20
     kp_frac_bits: int = 8
     kp_border: int = 5              #: DoG pixels closer than this to an edge are "border" (no test)
@@ -194,29 +256,16 @@ class SiftConfig:
     window_rows: int = 1            #: refinement may move at most this many rows from the candidate
     refine: bool = True             #: location refinement (eq. 4) on/off (Fig. 2)
     stability: bool = True          #: contrast + edge checks (eq. 5-7) on/off (Fig. 2)
-    # --- FIFOs and clocks (IV-C3; the clock domains are described in hdl.top) ---
-    fifo_depths: tuple = (127, 256, 512)
-    fps: float = 30.0
-    pixel_hz: float | None = None   #: None = the sensor's (width + h_blank) * (height + v_blank) * fps
-    #: 75 MHz: the default detector (signed DoG: both blob polarities) gives Kp about twice the paper's
-    #: candidates, which at the paper's 50 MHz overflow octaves 1-2's FIFOs; ``--preset paper``
-    #: keeps 50 MHz (docs/design.md "Deviations from the paper")
-    kp_hz: float = 75e6
-    orimag_hz: float = 100e6
-    # --- the camera (hdl.camera; README "Camera and throughput") ---
-    h_blank: int | None = None      #: pixel clocks of horizontal blanking per line; None = SENSOR_TIMING
-    v_blank: int | None = None      #: lines of vertical blanking per frame; None = SENSOR_TIMING
-    # --- parallelism (one unit each is the paper's design) ---
-    #: CORDIC modules for octave 0 and for the octaves 1.. they share (with one octave, only the first counts)
-    cordic_units: tuple = (1, 1)
     kp_cores: int = 1               #: 1: one Kp for every octave (the paper); 2: octave 0 alone + the rest
-    # --- the on-chip descriptor engine (hdl/descriptor, README "Descriptors in hardware") ---
-    #: OriMag rows kept per octave (a power of two): the engine's sliding window, at least the
-    #: rows one region spans (2 pad + 1, 41 at the default) plus the guard and the features' wait
-    desc_window_rows: int = 64
+    # === descriptor_engine: the on-chip descriptor engine (hdl/descriptor, README "Descriptors in hardware") ===
     #: A feature starts only if its oldest row will survive this many more rows of OriMag output
     #: (longer than one feature's processing); otherwise it is dropped as late (counted)
     desc_guard_rows: int = 4
+    # === buffers: FIFOs, windows and queues (their sizes; IV-C3 for the Kp FIFOs) ===
+    fifo_depths: tuple = (127, 256, 512)  #: Kp input FIFO per octave
+    #: OriMag rows kept per octave (a power of two): the descriptor engine's sliding window, at least the
+    #: rows one region spans (2 pad + 1, 41 at the default) plus the guard and the features' wait
+    desc_window_rows: int = 64
     desc_queue_depth: int = 256     #: features waiting for their rows, per octave (full: drop, counted)
 
     def __post_init__(self):
@@ -317,6 +366,14 @@ class SiftConfig:
 
     def replace(self, **kw) -> "SiftConfig":
         return dataclasses.replace(self, **kw)
+
+    # --- the groups of FIELD_GROUPS, as read-only views (frozen dataclasses of GROUP_TYPES) ---
+    sensor = _group_view("sensor")
+    dog = _group_view("dog")
+    orimag = _group_view("orimag")
+    kp = _group_view("kp")
+    descriptor_engine = _group_view("descriptor_engine")
+    buffers = _group_view("buffers")
 
     # --- derived geometry ---
     @property
@@ -484,8 +541,10 @@ class SiftConfig:
     def clocks(self) -> dict:
         return {"pixel": self.pixel_clock_hz, "kp": self.kp_hz, "orimag": self.orimag_hz}
 
-    def summary(self) -> dict:
-        """JSON-friendly view, derived constants included."""
+    def summary(self, grouped: bool = False) -> dict:
+        """JSON-friendly view, derived constants included: flat (``{"width": 320, ...}``, the fields in
+        the order of :data:`FIELD_GROUPS`, then the derived constants), or with ``grouped`` the same
+        values nested, ``{"sensor": {"width": 320, ...}, ..., "derived": {"kernels": ...}}``."""
         d = dataclasses.asdict(self)
         d["fifo_depths"] = list(self.fifo_depths)
         d["kernels"] = [[list(k) for k in ko] for ko in self.kernels]
@@ -497,46 +556,97 @@ class SiftConfig:
         d["frame_clocks"] = self.frame_clocks
         d["frame_rate"] = self.frame_rate
         d["orimag_fifo_depths"] = list(self.orimag_fifo_depths)
-        return d
+        if not grouped:
+            return d
+        out = {g: {f: d.pop(f) for f in names} for g, names in FIELD_GROUPS.items()}
+        out["derived"] = d
+        return out
+
+
+#: One frozen dataclass per group of :data:`FIELD_GROUPS` (``SensorGroup``, ``DogGroup`` ...): the type
+#: of ``cfg.sensor`` and the other group views.
+GROUP_TYPES = {
+    g: dataclasses.make_dataclass(
+        "".join(w.capitalize() for w in g.split("_")) + "Group",
+        [(f, SiftConfig.__dataclass_fields__[f].type) for f in names], frozen=True,
+        namespace={"__module__": __name__, "__doc__": f"The {FIELD_GROUP_TITLES[g]} fields of a SiftConfig "
+                                                      f"(``cfg.{g}``, read-only)."},
+    )
+    for g, names in FIELD_GROUPS.items()
+}
 
 
 DEFAULT = SiftConfig()
 
-#: Named configurations: the :class:`SiftConfig` fields in which each differs from the defaults (the
-#: project's best measured configuration). ``paper`` is the paper's own arithmetic wherever the paper
-#: states it; the software stage's half is :data:`golden.descriptor.DESCRIPTOR_PRESETS`.
-PRESETS = {
-    "default": {},
-    "paper": {
-        "row_frac_bits": 0,          # IV-C1: 8-bit pixels throughout each filter (Fig. 4)
-        "dog_frac_bits": 0,          # IV-C1: DoG = difference of the 8-bit Gaussian pixels
-        "dog_round_bits": 0,
-        "dog_bits": 5,               # IV-C1, Fig. 5: 5-bit unsigned DoG, negative differences dropped
-        "dog_signed": False,
-        "extremum_tiebreak": False,  # III-A: greater than all 26 neighbours (no rule for ties)
-        "extremum_threshold": 0.0,   # III-A: no threshold besides the 26 neighbours (D >= 1 follows)
-        "refine_margin": 0,          # III-B: refinement stops when every offset is below 0.5
-        "edge_r": 10,                # III-B eq. 6-7: r = 10
-        "max_moves": 3,              # III-B: rejected after more than three consecutive corrections
-        # The contrast threshold of eq. 5 is "user-defined" (III-B): the project's 1.5 grey levels.
-        "contrast_threshold": 1.5,
-        "kp_hz": 50e6,               # IV-C3: Kp at 50 MHz
-    },
+@dataclass(frozen=True)
+class Preset:
+    """One named configuration of both halves: the :class:`SiftConfig` fields (``config``) and the
+    :class:`golden.descriptor_params.DescriptorParams` fields (``descriptor``) in which it differs from
+    the defaults. Both are read-only mappings; ``DescriptorParams(**preset.descriptor)`` builds the
+    descriptor half (:mod:`golden.descriptor_params` imports this module, not the other way round)."""
+
+    config: Mapping[str, object] = dataclasses.field(default_factory=dict)
+    descriptor: Mapping[str, object] = dataclasses.field(default_factory=dict)
+
+    def __post_init__(self):
+        object.__setattr__(self, "config", MappingProxyType(dict(self.config)))
+        object.__setattr__(self, "descriptor", MappingProxyType(dict(self.descriptor)))
+
+    def sift_config(self, **overrides) -> SiftConfig:
+        """The defaults with this preset's ``config`` changes, then ``overrides``."""
+        return SiftConfig(**{**self.config, **overrides})
+
+
+#: The named configurations, both halves in one table (``--preset NAME``): each preset's
+#: :class:`SiftConfig` changes and its descriptor-parameter changes from the defaults (the defaults are
+#: the project's best measured configuration). ``paper`` is the paper's own arithmetic wherever the
+#: paper states it. :data:`PRESETS` (the SiftConfig halves) and
+#: :data:`golden.descriptor_params.DESCRIPTOR_PRESETS` (the descriptor halves) are derived from it.
+PRESET_TABLE: dict[str, Preset] = {
+    "default": Preset(),
+    "paper": Preset(
+        config={
+            "row_frac_bits": 0,          # IV-C1: 8-bit pixels throughout each filter (Fig. 4)
+            "dog_frac_bits": 0,          # IV-C1: DoG = difference of the 8-bit Gaussian pixels
+            "dog_round_bits": 0,
+            "dog_bits": 5,               # IV-C1, Fig. 5: 5-bit unsigned DoG, negative differences dropped
+            "dog_signed": False,
+            "extremum_tiebreak": False,  # III-A: greater than all 26 neighbours (no rule for ties)
+            "extremum_threshold": 0.0,   # III-A: no threshold besides the 26 neighbours (D >= 1 follows)
+            "refine_margin": 0,          # III-B: refinement stops when every offset is below 0.5
+            "edge_r": 10,                # III-B eq. 6-7: r = 10
+            "max_moves": 3,              # III-B: rejected after more than three consecutive corrections
+            # The contrast threshold of eq. 5 is "user-defined" (III-B): the project's 1.5 grey levels.
+            "contrast_threshold": 1.5,
+            "kp_hz": 50e6,               # IV-C3: Kp at 50 MHz
+        },
+        # The paper's 16x16-pixel region (III-C, IV-C4) and the plain SIFT descriptor (Lowe's normalise /
+        # clamp 0.2 / renormalise), one orientation per feature.
+        descriptor={"scale_region": False, "root": False, "ori_peaks": 0.0},
+    ),
     # 640x480 at 30 frames/s from the OV7725's VGA timing (12.0 MHz pixel clock), every clock <= 100 MHz:
     # three CORDIC modules for octave 0 (one takes 4.76 M pixels/s, the line brings 12 M/s), octave 0's
     # own Kp core at 100 MHz and a second for octaves 1-2; octave 0's FIFO at 512 (the five photographs
     # need 97 words at 640x480, README "Camera and throughput").
-    "vga": {"width": 640, "height": 480, "cordic_units": (3, 1), "kp_cores": 2, "kp_hz": 100e6,
-            "fifo_depths": (512, 256, 512)},
+    "vga": Preset(config={"width": 640, "height": 480, "cordic_units": (3, 1), "kp_cores": 2, "kp_hz": 100e6,
+                          "fifo_depths": (512, 256, 512)}),
     # 1280x720 at 30 frames/s from a SMPTE 296M raster (37.125 MHz): eight CORDIC modules for octave 0,
     # two for octaves 1-2, and Kp cores at 200 MHz -- above the 100 MHz goal (README "Camera and throughput").
-    "hd720": {"width": 1280, "height": 720, "cordic_units": (8, 2), "kp_cores": 2, "kp_hz": 200e6,
-              "fifo_depths": (1024, 512, 512)},
+    "hd720": Preset(config={"width": 1280, "height": 720, "cordic_units": (8, 2), "kp_cores": 2, "kp_hz": 200e6,
+                            "fifo_depths": (1024, 512, 512)}),
 }
+
+#: The SiftConfig half of :data:`PRESET_TABLE`: preset name -> the fields it changes (derived; edit the table).
+PRESETS = {name: dict(p.config) for name, p in PRESET_TABLE.items()}
 
 
 def preset(name: str) -> dict:
-    """The :class:`SiftConfig` overrides of preset ``name`` (:data:`PRESETS`); ConfigError if unknown."""
-    if name not in PRESETS:
-        raise ConfigError(f"unknown preset {name!r} (known: {', '.join(PRESETS)})")
-    return dict(PRESETS[name])
+    """The :class:`SiftConfig` overrides of preset ``name`` (:data:`PRESET_TABLE`); ConfigError if unknown."""
+    return dict(preset_entry(name).config)
+
+
+def preset_entry(name: str) -> Preset:
+    """Preset ``name`` of :data:`PRESET_TABLE`, both halves; ConfigError if unknown."""
+    if name not in PRESET_TABLE:
+        raise ConfigError(f"unknown preset {name!r} (known: {', '.join(PRESET_TABLE)})")
+    return PRESET_TABLE[name]

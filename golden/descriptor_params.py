@@ -6,6 +6,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from .config import PRESET_TABLE
+
 __all__ = ["DescriptorParams", "DEFAULT_PARAMS", "DESCRIPTOR_PRESETS"]
 
 
@@ -42,6 +44,7 @@ class DescriptorParams:
 
 DEFAULT_PARAMS = DescriptorParams()
 
-#: The software stage's half of :data:`golden.config.PRESETS`: ``paper`` is the paper's 16x16-pixel
-#: region (III-C, IV-C4) and the plain SIFT descriptor (Lowe's normalise / clamp 0.2 / renormalise).
-DESCRIPTOR_PRESETS = {"default": {}, "paper": {"scale_region": False, "root": False, "ori_peaks": 0.0}}
+#: The software stage's half of :data:`golden.config.PRESET_TABLE` (derived; edit the table): preset name
+#: -> the descriptor parameters it changes (``paper``: the paper's 16x16-pixel region and the plain SIFT
+#: descriptor; ``{}`` for the presets that change only the hardware).
+DESCRIPTOR_PRESETS = {name: dict(p.descriptor) for name, p in PRESET_TABLE.items()}

@@ -1,11 +1,15 @@
 """The configuration object: derived constants and validation."""
 
+import argparse
+import dataclasses
+import json
 import math
+import pathlib
 
 import pytest
 
 from golden import DEFAULT, ConfigError, SiftConfig
-from golden.config import integer_gaussian_kernel
+from golden.config import FIELD_GROUP_TITLES, FIELD_GROUPS, PRESET_TABLE, PRESETS, field_group, integer_gaussian_kernel
 
 
 def test_defaults_match_the_paper():
@@ -114,3 +118,81 @@ def test_config_is_frozen_and_replace_revalidates():
     assert DEFAULT.replace(dog_signed=True, dog_bits=9).dog_max == 255
     with pytest.raises(ConfigError):
         DEFAULT.replace(octaves=6)
+
+
+# ---- grouped fields and the one presets table --------------------------------------------------------
+#: Every preset's overrides, config, descriptor parameters and summary, dumped by the code before the
+#: presets table merged the two halves (tests/data/presets_before.json).
+PRESETS_BEFORE = json.loads((pathlib.Path(__file__).parent / "data" / "presets_before.json").read_text())
+
+
+def _json(obj):
+    """``obj`` as JSON reads it back (tuples become lists)."""
+    return json.loads(json.dumps(obj))
+
+
+def test_field_groups_cover_every_field_once_in_the_dataclass_order():
+    listed = [f for names in FIELD_GROUPS.values() for f in names]
+    fields = [f.name for f in dataclasses.fields(SiftConfig)]
+    assert len(listed) == len(set(listed)), [f for f in listed if listed.count(f) > 1]
+    assert set(listed) == set(fields), (set(fields) - set(listed), set(listed) - set(fields))
+    assert listed == fields          # the dataclass is ordered by group, as FIELD_GROUPS lists them
+    assert list(FIELD_GROUP_TITLES) == list(FIELD_GROUPS)
+    assert field_group("dog_bits") == "dog" and field_group("fifo_depths") == "buffers"
+    with pytest.raises(KeyError):
+        field_group("bogus")
+
+
+@pytest.mark.parametrize("name", sorted(PRESETS))
+def test_group_views_equal_the_flat_fields(name):
+    cfg = SiftConfig(**PRESETS[name])
+    flat, grouped = cfg.summary(), cfg.summary(grouped=True)
+    assert list(grouped) == [*FIELD_GROUPS, "derived"]
+    for group, names in FIELD_GROUPS.items():
+        view = getattr(cfg, group)
+        assert [f.name for f in dataclasses.fields(view)] == list(names)
+        assert dataclasses.asdict(view) == {f: getattr(cfg, f) for f in names}
+        assert grouped[group] == {f: flat[f] for f in names}
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            setattr(view, names[0], None)
+    assert {k: v for g in grouped.values() for k, v in g.items()} == flat
+    assert cfg.replace(width=640).sensor.width == 640 and cfg.replace(dog_bits=6).dog.dog_bits == 6
+
+
+def test_the_set_listing_is_by_group():
+    from sim.cli.options import known_fields, parse_key_values
+    from sim.io import UserError
+    text = known_fields(SiftConfig)
+    assert text.split("; ")[0] == "sensor: " + ", ".join(FIELD_GROUPS["sensor"])
+    assert [part.split(": ")[0] for part in text.split("; ")] == list(FIELD_GROUPS)
+    with pytest.raises(UserError, match="known: sensor: width, height"):
+        parse_key_values(["bogus=1"], SiftConfig, "--set", "parameter")
+
+
+def test_every_preset_of_the_fixture_is_in_the_table():
+    assert sorted(PRESET_TABLE) == sorted(PRESETS_BEFORE) == sorted(PRESETS)
+    with pytest.raises(TypeError):
+        PRESET_TABLE["paper"].config["dog_bits"] = 9       # the table is read-only
+    with pytest.raises(TypeError):
+        PRESET_TABLE["paper"].descriptor["root"] = True
+
+
+@pytest.mark.parametrize("name", sorted(PRESETS_BEFORE))
+def test_presets_unchanged(name):
+    """``--preset NAME`` gives the configuration and descriptor parameters it gave before the one table."""
+    from golden.config import preset
+    from golden.descriptor import DEFAULT_PARAMS, DESCRIPTOR_PRESETS, DescriptorParams
+    from sim.cli.options import config_from_args, descriptor_params_from_args
+
+    before = PRESETS_BEFORE[name]
+    assert _json(preset(name)) == before["config_overrides"]
+    assert _json(DESCRIPTOR_PRESETS.get(name, {})) == before["descriptor_overrides"]
+    args = argparse.Namespace(preset=name, set=None, param=None)
+    cfg, params = config_from_args(args), descriptor_params_from_args(args)
+    assert _json(dataclasses.asdict(cfg)) == before["config"]
+    assert _json(dataclasses.asdict(params)) == before["params"]
+    assert _json(cfg.summary()) == before["summary"]
+    entry = PRESET_TABLE[name]
+    assert entry.sift_config() == cfg == SiftConfig(**PRESETS[name])
+    assert DescriptorParams(**entry.descriptor) == params
+    assert params == dataclasses.replace(DEFAULT_PARAMS, **DESCRIPTOR_PRESETS[name])

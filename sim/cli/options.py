@@ -12,11 +12,12 @@ import argparse
 import dataclasses
 import math
 
-from golden.config import ConfigError, SiftConfig
+from golden.config import FIELD_GROUPS, ConfigError, SiftConfig
 
 from ..io import RATIO_RANGE, UserError, check_ratio
 
-__all__ = ["add_config", "config_from_args", "descriptor_params_from_args", "parse_key_values", "parse_depths",
+__all__ = ["add_config", "config_from_args", "descriptor_params_from_args", "known_fields", "parse_key_values",
+           "parse_depths",
            "parse_depth_list", "parse_bits", "parse_size", "workers", "positive_int", "nonneg_int",
            "positive_float", "ratio", "frame_size"]
 
@@ -99,6 +100,14 @@ def _parse_value(option: str, field: dataclasses.Field, text: str):
     raise UserError(f"{option} {field.name}: unsupported type {t}")
 
 
+def known_fields(cls) -> str:
+    """The ``KEY`` names ``cls`` takes, for a listing: SiftConfig's by group (``golden.config.FIELD_GROUPS``,
+    ``sensor: width, height, ...; dog: ...``), any other dataclass's in alphabetical order."""
+    if cls is SiftConfig:
+        return "; ".join(f"{g}: {', '.join(names)}" for g, names in FIELD_GROUPS.items())
+    return ", ".join(sorted(f.name for f in dataclasses.fields(cls)))
+
+
 def parse_key_values(items, cls, option: str, what: str) -> dict:
     """``{field: value}`` from ``KEY=VALUE`` strings naming fields of dataclass ``cls``."""
     fields = {f.name: f for f in dataclasses.fields(cls)}
@@ -109,7 +118,7 @@ def parse_key_values(items, cls, option: str, what: str) -> dict:
         k, v = item.split("=", 1)
         k = k.strip().replace("-", "_")
         if k not in fields:
-            raise UserError(f"{option}: unknown {what} {k!r} (known: {', '.join(sorted(fields))})")
+            raise UserError(f"{option}: unknown {what} {k!r} (known: {known_fields(cls)})")
         kw[k] = _parse_value(option, fields[k], v.strip())
     return kw
 
@@ -169,7 +178,8 @@ def add_config(p):
                         + ", ".join(sorted(PRESETS)) + "; paper = the paper's own arithmetic")
     p.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="override a configuration parameter (repeatable), e.g. --set contrast_threshold=4 "
-                        "--set dog_signed=1 --set dog_bits=9 --set fifo_depths=127,256,512")
+                        "--set dog_signed=1 --set dog_bits=9 --set fifo_depths=127,256,512; the parameters "
+                        "by group: " + known_fields(SiftConfig))
 
 
 def parse_depths(text, octaves):
