@@ -7,10 +7,21 @@ from __future__ import annotations
 
 import sys
 import time
+from collections import Counter, defaultdict
 
-from golden.match import MATCH_RATIO
+import numpy as np
 
+from golden.descriptor import descriptors
+from golden.descriptor_int import descriptor_records
+from golden.features import feature_positions, sort_descriptors
+from golden.match import MATCH_RATIO, correct_matches, distinct, match, read_homography
+from hdl.descriptor import check_params
+from hdl.top import SiftTop, port_domains
+
+from ..experiments.tables import PAPER
 from ..io import SAMPLE, UserError, check_writable, load_frames, load_image, write_json
+from ..plots import check_plot, plot_accuracy, plot_features, plot_fifo, plot_matches
+from ..records import feature_records
 from .options import (
     add_config,
     config_from_args,
@@ -28,7 +39,7 @@ __all__ = ["add_parsers"]
 def _golden_frame(frame, cfg, params):
     """``(frame, index, angles, desc)``: the golden model's features and every descriptor of them
     (:func:`golden.descriptor.descriptors`; descriptor ``j`` belongs to feature ``index[j]``)."""
-    from golden.descriptor import descriptors
+    # heavy: kept off `siftrtl --help`: golden.pipeline/golden.dog (and tests stub golden.pipeline.run)
     from golden.pipeline import run
 
     fr = run(frame, cfg)
@@ -37,9 +48,6 @@ def _golden_frame(frame, cfg, params):
 
 
 def cmd_golden(args):
-    from ..plots import check_plot, plot_features
-    from ..records import feature_records
-
     cfg = config_from_args(args)
     path = args.image or str(SAMPLE)
     for out in (args.json, args.plot):
@@ -62,6 +70,7 @@ def cmd_golden(args):
     per_oct = [sum(r["octave"] == o for r in recs) for o in range(cfg.octaves)]
     print(f"{path}: {len(recs)} features (per octave {per_oct}) in {wall * 1000:.1f} ms"
           + (f" [resized to {cfg.width}x{cfg.height}]" if resized else ""))
+    # heavy: kept off `siftrtl --help`: golden.pipeline/golden.dog
     from golden.dog import dog_stats
     dstats = dog_stats(fr.dogs, cfg)
     p99 = ", ".join(f"{d['p99']:.0f}" for d in dstats)
@@ -87,13 +96,6 @@ def cmd_golden(args):
 
 # ---------------------------------------------------------------- match
 def cmd_match(args):
-    import numpy as np
-
-    from golden.features import feature_positions, sort_descriptors
-    from golden.match import correct_matches, distinct, match, read_homography
-
-    from ..plots import check_plot, plot_matches
-
     cfg = config_from_args(args)
     if args.rtl and args.float_descriptor:
         raise UserError("--float-descriptor is golden's software stage: the hardware (--rtl) computes the integer one")
@@ -127,7 +129,6 @@ def cmd_match(args):
         pb_all = feature_positions(fb.features, cfg.kp_frac_bits)[:2]
     else:
         # golden's integer descriptor: the records the hardware engine emits, byte for byte
-        from golden.descriptor_int import descriptor_records
         from golden.pipeline import run as golden_run
 
         _check_engine(cfg, params)
@@ -189,11 +190,11 @@ def _sim_setup(args, cfg):
     if getattr(args, "vcd_cycles", None) is not None and not args.vcd:
         raise UserError("--vcd-cycles needs --vcd")
     if getattr(args, "vcd", None):
+        # heavy: kept off `siftrtl --help`: sim.system/sim.backends: amaranth.sim
         from ..backends.vcd import VcdPath, check_vcd_path, parse_vcd_cycles
         args.vcd = VcdPath(args.vcd, parse_vcd_cycles(args.vcd_cycles))
         check_vcd_path(args.vcd)
     if args.plot:
-        from ..plots import check_plot
         check_plot(args.plot)
     frames, notes = load_frames(args.inputs or [str(SAMPLE)], cfg.width, cfg.height, args.frames)
     for nt in notes:
@@ -203,6 +204,7 @@ def _sim_setup(args, cfg):
 
 
 def _run_system(args, cfg, frames, descriptors=False, params=None):
+    # heavy: kept off `siftrtl --help`: sim.system/sim.backends: amaranth.sim; tqdm
     from tqdm import tqdm
 
     from ..system import run_frames
@@ -213,6 +215,7 @@ def _run_system(args, cfg, frames, descriptors=False, params=None):
         run = run_frames(frames, cfg, backend=args.backend, vcd=getattr(args, "vcd", None), descriptors=descriptors,
                          params=params)
     except Exception as e:  # a missing simulator or a build failure is the user's environment
+        # heavy: kept off `siftrtl --help`: sim.system/sim.backends: amaranth.sim
         from ..backends.verilator import VerilatorBuildError, VerilatorNotFound
         if isinstance(e, (VerilatorNotFound, VerilatorBuildError)):
             raise UserError(f"verilator: {str(e).splitlines()[0]}") from None
@@ -241,6 +244,7 @@ def _clock_line(cfg, run) -> str:
 def _preflight(cfg, gold=None) -> str | None:
     """The pre-flight verdict (:mod:`sim.system.preflight`), printed before the run; None when the
     budgets hold."""
+    # heavy: kept off `siftrtl --help`: sim.system/sim.backends: amaranth.sim
     from ..system import preflight, suggestion
 
     stats = [g.kp_stats for g in gold] if gold else None
@@ -264,7 +268,6 @@ def _loss_text(loss: dict) -> str:
 
 
 def _check_engine(cfg, params):
-    from hdl.descriptor import check_params
     try:
         check_params(cfg, params)
     except ValueError as e:
@@ -278,8 +281,7 @@ def hardware_descriptors(recs: list, feats, desc) -> None:
     for the further peaks (``desc["rank"]`` 0 is the dominant one; ``desc`` is sorted by feature and rank).
     A feature Kp emitted twice (the same fields) is two records, and each gets its own instance's
     descriptors: the ``j``-th record of a given rank goes to the ``j``-th feature with those fields."""
-    from collections import Counter, defaultdict
-
+    # heavy: kept off `siftrtl --help`: sim.system/sim.backends: amaranth.sim
     from ..system import FEATURE_FIELDS
     where = defaultdict(list)
     for i, f in enumerate(feats):
@@ -325,13 +327,11 @@ def descriptor_line(run) -> str:
 
 
 def cmd_simulate(args):
+    # heavy: kept off `siftrtl --help`: golden.dog, tqdm, sim.system (amaranth.sim); tests stub golden.pipeline.run
     from tqdm import tqdm
 
-    from golden.descriptor import descriptors
     from golden.pipeline import run as golden_run
 
-    from ..plots import plot_features
-    from ..records import feature_records
     from ..system import compare, frame_report, golden_frames, run_losses
 
     cfg = config_from_args(args)
@@ -407,8 +407,7 @@ def _check_status(args, checks, losses, pre) -> int:
 
 
 def cmd_fifo(args):
-    from ..experiments.tables import PAPER
-    from ..plots import plot_fifo
+    # heavy: kept off `siftrtl --help`: sim.system/sim.backends: amaranth.sim
     from ..system import intact, run_losses
 
     probe = config_from_args(args)
@@ -451,6 +450,7 @@ def cmd_bench(args):
     if args.json:
         check_writable(args.json)
     if args.what == "golden":
+        # heavy: kept off `siftrtl --help`: sim.experiments.evaluate (tests stub its functions)
         from ..experiments.evaluate import bench_golden, format_bench_golden
 
         frame, _ = load_image(args.image or str(SAMPLE), cfg.width, cfg.height)
@@ -466,8 +466,7 @@ def cmd_bench(args):
 
 def _bench_sim(args, cfg):
     """The same whole design on the same frame under Verilator (full frame) and pysim (capped)."""
-    from hdl.top import SiftTop, port_domains
-
+    # heavy: kept off `siftrtl --help`: sim.system/sim.backends: amaranth.sim
     from ..backends import RunSpec, Schedule, Stop, bench
     from ..system import run_frames, stimulus
 
@@ -493,6 +492,7 @@ def _bench_sim(args, cfg):
 
 # ---------------------------------------------------------------- evaluate
 def cmd_evaluate(args):
+    # heavy: kept off `siftrtl --help`: sim.experiments.datasets, .evaluate (tests stub evaluate's functions)
     from ..experiments.datasets import DEV_IMAGES, TEST_IMAGES
     from ..experiments.evaluate import RATIOS, evaluate, format_groups, format_table
 
@@ -502,7 +502,6 @@ def cmd_evaluate(args):
         if out:
             check_writable(out)
     if args.plot:
-        from ..plots import check_plot
         check_plot(args.plot)
     known = DEV_IMAGES if args.set_name == "dev" else tuple(TEST_IMAGES) + ("motorcycle",)
     images = list(args.images) if args.images else (list(known[:2]) if args.quick else None)
@@ -530,7 +529,6 @@ def cmd_evaluate(args):
     if args.json:
         write_json(args.json, res)
     if args.plot:
-        from ..plots import plot_accuracy
         plot_accuracy(args.plot, res)
     return 0
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from golden.match import MATCH_RATIO
 
+from ..experiments.common import make_config, out_dir
+from ..experiments.explore import parse_cluster, plan
 from ..experiments.tables import pct
 from .options import (
     add_config,
@@ -21,6 +23,7 @@ __all__ = ["add_parsers", "cmd_reproduce", "cmd_sweep"]
 
 
 def cmd_reproduce(args):
+    # heavy: kept off `siftrtl --help`: sim.experiments.reproduce
     from ..experiments.reproduce import reproduce
 
     r = reproduce(args.out, quick=args.quick, workers=workers(args.workers), quiet=getattr(args, "quiet", False),
@@ -38,8 +41,7 @@ def cmd_reproduce(args):
 
 def cmd_sweep(args):
     """The sweeps are SPACEs (``sim/experiments/spaces/{fifo-depth,dog-bits}.toml``) run by explore."""
-    from ..experiments.common import make_config, out_dir
-    from ..experiments.explore import parse_cluster, plan
+    # heavy: kept off `siftrtl --help`: sim.experiments.sweep
     from ..experiments.sweep import bits_space, fifo_space, sweep_dog_bits, sweep_fifo_depth
 
     cluster = args.cluster or f"local:{workers(args.workers)}"

@@ -2,6 +2,13 @@
 
 from __future__ import annotations
 
+import signal
+import sys
+import threading
+
+from golden.config import SiftConfig
+
+from ..experiments.explore import MEASUREMENTS, explore, load_space, space_names
 from ..io import UserError
 from .options import nonneg_int, parse_key_values, positive_int
 
@@ -9,10 +16,6 @@ __all__ = ["add_parsers", "cmd_explore"]
 
 
 def cmd_explore(args):
-    from golden.config import SiftConfig
-
-    from ..experiments.explore import MEASUREMENTS, explore, load_space
-
     sets = parse_key_values(args.set, SiftConfig, "--set", "parameter")
     measure = None
     if args.measure:
@@ -22,9 +25,6 @@ def cmd_explore(args):
             raise UserError(f"--measure: unknown {', '.join(bad) or 'empty list'} (known: {', '.join(MEASUREMENTS)})")
     space = load_space(args.space, sets=sets, measure=measure, images=args.images, frames=args.frames,
                        batch=args.batch, quick=args.quick)
-    import signal
-    import threading
-
     def _term(signum, frame):          # `kill PID`: stop like Ctrl-C, closing the cluster's workers
         raise KeyboardInterrupt
 
@@ -42,15 +42,13 @@ def cmd_explore(args):
     if r["failed"]:
         first = next(iter(r["failed"].items()))
         print(f"siftrtl: {len(r['failed'])} point(s) failed (rerun to retry them); first: {first[0]}: {first[1]}",
-              file=__import__("sys").stderr)
+              file=sys.stderr)
         return 1
     return 0
 
 
 def add_parsers(sub) -> None:
     """Register ``explore`` on the ``siftrtl`` subparsers."""
-    from ..experiments.explore import space_names
-
     e = sub.add_parser("explore", help="design-space exploration (accuracy, area, cycles, throughput) on Dask",
                        description="Measure every point of a SPACE (TOML: [grid] lists expanded as a product, "
                                    "[[point]] tables) on a Dask cluster; results in DIR/results.jsonl, the Pareto "

@@ -17,11 +17,16 @@ line ``siftrtl: error: ...`` and exit status 2, before anything is written; the 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import pathlib
 import shlex
 import sys
 
+from golden.config import DEFAULT, PRESETS, SiftConfig
+from synth.build import cache_dir
+
+from ..experiments.tables import markdown
 from ..io import UserError, atomic_output, check_writable
 
 __all__ = ["add_parsers", "cmd_results", "load_report", "kind_of", "command_of", "render", "KINDS"]
@@ -111,8 +116,6 @@ def _join(argv) -> str:
 
 def _out_args(kind: str, path: str) -> list[str]:
     """The output option that writes a report where ``path`` is (none for a build's cache entry)."""
-    from synth.build import cache_dir
-
     p = pathlib.Path(path)
     if kind == "evaluate":
         return ["--json", path]
@@ -132,10 +135,6 @@ def _value(v) -> str:
 def config_args(summary: dict | None, preset: str | None = None) -> list[str]:
     """``--preset NAME`` and ``--set KEY=VALUE`` options that make a configuration whose summary is
     ``summary`` (the fields it records; a preset given by the report, or else the closest one)."""
-    import dataclasses
-
-    from golden.config import PRESETS, SiftConfig
-
     if not summary:
         return ["--preset", preset] if preset and preset != "default" else []
     fields = [f.name for f in dataclasses.fields(SiftConfig) if f.name in summary]
@@ -182,11 +181,11 @@ def _synth_command(r: dict) -> list[str]:
 
 
 def _default(key):
-    from golden.config import DEFAULT
     return getattr(DEFAULT, key)
 
 
 def _evaluate_command(r: dict) -> list[str]:
+    # heavy: kept off `siftrtl --help`: sim.experiments.datasets, .evaluate (skimage)
     from ..experiments.datasets import DEV_IMAGES, TEST_IMAGES
     from ..experiments.evaluate import RATIOS
 
@@ -294,6 +293,7 @@ def _synth_tables(r: dict) -> list[str]:
 
 
 def _evaluate_tables(r: dict) -> list[str]:
+    # heavy: kept off `siftrtl --help`: sim.experiments.evaluate (skimage)
     from ..experiments.evaluate import format_groups, format_table
 
     last = list(next(iter(r["average"].values()))["by_ratio"])[-1]
@@ -304,8 +304,6 @@ def _evaluate_tables(r: dict) -> list[str]:
 
 
 def _reproduce_tables(r: dict) -> list[str]:
-    from ..experiments.tables import markdown
-
     lines = markdown(r).splitlines()
     # its title gives way to this page's heading; its sections go two levels down
     return [("##" + ln) if ln.startswith("#") else ln for ln in lines[1:]]
