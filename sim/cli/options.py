@@ -12,7 +12,8 @@ import argparse
 import dataclasses
 import math
 
-from golden.config import FIELD_GROUPS, ConfigError, SiftConfig
+from golden.config import FIELD_GROUPS, PRESETS, ConfigError, SiftConfig, preset
+from golden.descriptor import DEFAULT_PARAMS, DESCRIPTOR_PRESETS, DescriptorParams
 
 from ..io import RATIO_RANGE, UserError, check_ratio
 
@@ -148,8 +149,6 @@ def config_from_args(args, **overrides) -> SiftConfig:
 def descriptor_params_from_args(args):
     """The descriptor parameters of a command: ``golden.descriptor.DEFAULT_PARAMS`` with
     ``--param KEY=VALUE`` overrides (the software stage's knobs, not the hardware's)."""
-    from golden.descriptor import DEFAULT_PARAMS, DESCRIPTOR_PRESETS, DescriptorParams
-
     kw = dict(DESCRIPTOR_PRESETS.get(getattr(args, "preset", None) or "default", {}))
     kw.update(parse_key_values(getattr(args, "param", None), DescriptorParams, "--param", "descriptor parameter"))
     try:
@@ -159,8 +158,6 @@ def descriptor_params_from_args(args):
 
 
 def _preset(args) -> dict:
-    from golden.config import preset
-
     name = getattr(args, "preset", None)
     if not name:
         return {}
@@ -171,8 +168,6 @@ def _preset(args) -> dict:
 
 
 def add_config(p):
-    from golden.config import PRESETS
-
     p.add_argument("--preset", metavar="NAME",
                    help="start from a named configuration (applied before --set): "
                         + ", ".join(sorted(PRESETS)) + "; paper = the paper's own arithmetic")
