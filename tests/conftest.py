@@ -3,6 +3,7 @@ import os
 
 import pytest
 
+from sim.backends.verilator import VerilatorNotFound, find_verilator
 from sim.io import DATA, PHOTOS  # noqa: F401  (re-exported for the tests)
 from sim.io import bundled as photo  # a bundled grey photograph, optionally resized to (w, h)
 
@@ -17,7 +18,6 @@ def needs_verilator(fn=None):
     (``CI=true``, which installs it), where a missing Verilator fails the test instead of hiding it.
     Call it at the top of a test, or use it as a decorator."""
     def check():
-        from sim.backends.verilator import VerilatorNotFound, find_verilator
         try:
             find_verilator()
         except VerilatorNotFound as e:

@@ -10,6 +10,7 @@ from golden import kp as gkp
 from golden.config import DEFAULT, ConfigError, SiftConfig, preset
 from golden.descriptor import DEFAULT_PARAMS, DescriptorParams, descriptors, dominant_orientation, orientations
 from golden.pipeline import run
+from hdl.layouts import feature_layout
 from sim.io import bundled
 
 
@@ -56,7 +57,6 @@ def test_refine_margin_bounds_offsets():
     fr = run(bundled("coffee"), DEFAULT)
     off = np.abs(np.stack([fr.features[k] for k in ("off_x", "off_y", "off_s")]))
     assert off.max() < DEFAULT.refine_threshold_fx == 192 and off.max() >= 128     # offsets beyond 0.5 occur
-    from hdl.layouts import feature_layout
     assert feature_layout(DEFAULT)["off_x"].shape.width == 9
 
 
@@ -78,7 +78,7 @@ def test_wide_rows_and_round_once_approach_a_float_cascade():
 
 def _float_dog0(img, cfg):
     """Octave 0's DoG of a float cascade with the same (normalised) kernels, in DoG LSBs."""
-    from scipy.ndimage import correlate1d
+    from scipy.ndimage import correlate1d  # local: scipy is not a declared dependency (scikit-image's)
     cur, g = img.astype(float), []
     for k in cfg.kernels[0]:
         kk = np.asarray(k, float) / sum(k)

@@ -12,7 +12,15 @@ from amaranth.lib import stream, wiring
 from amaranth.lib.fifo import AsyncFIFO
 from amaranth.lib.wiring import In, Out
 
-from synth.build import build, clock_domain_of, parse_nextpnr_report, timing_verdict
+from synth.build import (
+    build,
+    cache_key,
+    clock_domain_of,
+    fit_refusal,
+    parse_nextpnr_report,
+    timing_verdict,
+    yosys_cells,
+)
 from synth.errors import SynthError
 from synth.harness import split_ports
 
@@ -128,8 +136,6 @@ def test_bad_requests_are_one_line_errors(tmp_path, cache):
 
 
 def test_a_design_beyond_the_part_is_refused_with_what_it_needs():
-    from synth.build import fit_refusal, yosys_cells
-
     rpt = ("=== top ===\n   5 DP16KD\n\n=== design hierarchy ===\n  Count including submodules.\n"
            "      260   DP16KD\n       40   MULT18X18D\n    33615   LUT4\n    34502   TRELLIS_FF\n")
     cells = yosys_cells(rpt)
@@ -141,8 +147,6 @@ def test_a_design_beyond_the_part_is_refused_with_what_it_needs():
 
 
 def test_the_cache_key_ignores_source_locations_only():
-    from synth.build import cache_key
-
     tools = {"yosys": "1"}
     a = {"top.il": b'  attribute \\src "hdl/x.py:10"\n  wire width 4 \\w\n'}
     b = {"top.il": b'  attribute \\src "hdl/x.py:11"\n  wire width 4 \\w\n'}

@@ -4,13 +4,16 @@ parallel units that make 640x480 at 30 frames/s (hdl/camera.py, hdl/top.py, sim/
 
 import numpy as np
 import pytest
+from amaranth.hdl import ClockDomain, Module, Signal
 from amaranth.sim import Simulator
 
-from golden.config import SiftConfig, preset
+from golden.config import DEFAULT, SiftConfig, preset
 from golden.dog import cut_frame
+from golden.orimag import cordic
 from hdl.camera import CameraInput
 from hdl.cdc import StatusSnapshot
 from hdl.orimag.cordic import CordicBank
+from sim.backends import RunSpec, simulate
 from sim.system import compare, golden_frames, run_frames
 from sim.system.camera import camera_times
 
@@ -72,8 +75,6 @@ def test_status_snapshot_is_never_torn():
     """A 16-bit counter crosses from a fast domain into a slow one: every value seen on the far side is a
     value the counter really had (never a mix of two), the values only grow, and the last one arrives."""
     dut = StatusSnapshot(16, src_domain="a", dst_domain="b")
-    from amaranth.hdl import ClockDomain, Module, Signal
-
     m = Module()
     m.domains.a = ClockDomain("a")
     m.domains.b = ClockDomain("b")
@@ -108,10 +109,6 @@ def test_status_snapshot_is_never_torn():
 
 @pytest.mark.parametrize("units", [1, 3])
 def test_cordic_bank_keeps_order_and_values(units):
-    from golden.config import DEFAULT
-    from golden.orimag import cordic
-    from sim.backends import RunSpec, simulate
-
     rng = np.random.default_rng(units)
     dx, dy = rng.integers(-255, 256, 200), rng.integers(-255, 256, 200)
     dut = CordicBank(DEFAULT, units)

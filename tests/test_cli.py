@@ -4,12 +4,17 @@ import json
 import subprocess
 import sys
 
+import cv2
 import numpy as np
 import pytest
 
+from golden import descriptor_int as gd
 from golden.config import DEFAULT
+from golden.pipeline import run
 from sim.cli import main
-from sim.io import SAMPLE
+from sim.io import SAMPLE, load_image
+
+from .conftest import needs_verilator
 
 
 def run_cli(*args):
@@ -35,7 +40,6 @@ def test_golden_json_and_plot(tmp_path):
 
 
 def test_golden_default_input_and_resize(tmp_path, capsys):
-    import cv2
     big = tmp_path / "big.png"
     cv2.imwrite(str(big), cv2.resize(cv2.imread(str(SAMPLE)), (640, 480)))
     out = tmp_path / "r.json"
@@ -46,7 +50,6 @@ def test_golden_default_input_and_resize(tmp_path, capsys):
 
 
 def _bad_inputs(tmp_path):
-    import cv2
     tiny = tmp_path / "tiny.png"
     cv2.imwrite(str(tiny), np.zeros((1, 1), np.uint8))
     txt = tmp_path / "not_image.png"
@@ -126,7 +129,6 @@ def test_bad_input_one_line_error_no_traceback(tmp_path, case):
 def rotated_pair(tmp_path, degrees):
     """The sample photograph and its rotation about the centre, as files, with the homography file:
     ``(a, b, path_a, path_b, path_h)``."""
-    import cv2
     a = cv2.imread(str(SAMPLE), 0)
     M = cv2.getRotationMatrix2D((160, 120), degrees, 1.0)
     b = cv2.warpAffine(a, M, (320, 240))
@@ -172,11 +174,6 @@ def test_evaluate_images_and_param(tmp_path, capsys):
 def test_simulate_descriptors_json(tmp_path, capsys):
     """``simulate --descriptors --check``: every feature of the JSON carries the hardware's orientation
     and 128 bytes, and they are golden.descriptor_int's (recomputed here from golden's own run)."""
-    from golden import descriptor_int as gd
-    from golden.pipeline import run
-    from sim.io import load_image
-
-    from .conftest import needs_verilator
     needs_verilator()
     out = tmp_path / "s.json"
     assert main(["simulate", "--descriptors", "--check", "--json", str(out)]) == 0
@@ -212,7 +209,6 @@ def test_match_equals_match_rtl(tmp_path):
     """``match`` (golden's integer descriptor, the hardware's) and ``match --rtl`` (the simulated
     hardware's descriptors) on a photograph and its rotation give the same pairs, in the same order:
     both put the records in canonical order and keep one of each set of twins before FLANN."""
-    from .conftest import needs_verilator
     needs_verilator()
     a, b, pa, pb, hp = rotated_pair(tmp_path, 20)
     reps = []

@@ -6,10 +6,13 @@ import json
 import struct
 import zlib
 
+import cv2
+import numpy as np
 import pytest
 
+import sim.experiments.explore.driver as ex
 from golden.config import MAX_FRAME_PIXELS, MAX_FRAME_SIDE, ConfigError, SiftConfig
-from sim.cli.main import main
+from sim.cli.main import build_parser, main
 from sim.io import MAX_IMAGE_PIXELS, SAMPLE, UserError, image_size, load_frames, load_image
 
 
@@ -39,8 +42,6 @@ def forged_png(path, width=100000, height=100000):
 
 # ---------------------------------------------------------------- A. bounded input
 def test_forged_png_header_refused_before_decoding(tmp_path, capsys, monkeypatch):
-    import cv2
-
     png = forged_png(tmp_path / "bomb.png")
     assert png.stat().st_size < 1100 and image_size(png) == (100000, 100000)
     decoded = []
@@ -56,9 +57,6 @@ def test_forged_png_header_refused_before_decoding(tmp_path, capsys, monkeypatch
 
 def test_image_size_of_every_header_format(tmp_path):
     """The header reader agrees with OpenCV's encoders, and a size just under the limit passes."""
-    import cv2
-    import numpy as np
-
     img = np.random.default_rng(0).integers(0, 255, (37, 53, 3), dtype=np.uint8)
     for ext in ("png", "jpg", "bmp", "tif", "ppm", "pgm", "pbm", "webp", "pam"):
         p = tmp_path / f"x.{ext}"
@@ -75,8 +73,6 @@ def test_image_size_of_every_header_format(tmp_path):
 
 
 def test_opencv_error_is_one_line(tmp_path, capsys, monkeypatch):
-    import cv2
-
     def boom(*a, **k):
         raise cv2.error("OpenCV(5) loadsave.cpp:80: error: (-215:Assertion failed) pixels <= LIMIT\nmore")
 
@@ -127,8 +123,6 @@ GOOD_KEY = "ab" * 32
     ([json.dumps({"key": GOOD_KEY, "accuracy": {"0.6": 1}})], 1, "'accuracy'"),
 ])
 def test_bad_results_line_refused_before_measuring(tmp_path, capsys, monkeypatch, lines, bad_line, needle):
-    import sim.experiments.explore.driver as ex
-
     started = []
     monkeypatch.setattr(ex, "_client", lambda *a, **k: started.append(a) or (_ for _ in ()).throw(
         RuntimeError("a cluster was started")))
@@ -191,8 +185,6 @@ def test_numeric_option_out_of_range(tmp_path, capsys, monkeypatch, argv, option
 
 
 def test_numeric_options_in_range_parse():
-    from sim.cli.main import build_parser
-
     a = build_parser().parse_args(["match", "a", "b", "--ratio", "0.99", "--tol", "0.5"])
     assert (a.ratio, a.tol) == (0.99, 0.5)
     assert build_parser().parse_args(["explore", "x", "--batch", "0"]).batch == 0

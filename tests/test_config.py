@@ -9,13 +9,25 @@ import pathlib
 import pytest
 
 from golden import DEFAULT, ConfigError, SiftConfig
-from golden.config import FIELD_GROUP_TITLES, FIELD_GROUPS, PRESET_TABLE, PRESETS, field_group, integer_gaussian_kernel
+from golden.config import (
+    FIELD_GROUP_TITLES,
+    FIELD_GROUPS,
+    PRESET_TABLE,
+    PRESETS,
+    field_group,
+    integer_gaussian_kernel,
+    orimag_backlog,
+    orimag_shortfall,
+    preset,
+)
+from golden.descriptor import DEFAULT_PARAMS, DESCRIPTOR_PRESETS, DescriptorParams
+from sim.cli.options import config_from_args, descriptor_params_from_args, known_fields, parse_key_values
+from sim.io import UserError
 
 
 def test_defaults_match_the_paper():
     """The paper's structure in the default; where the default's arithmetic differs (docs/design.md "Deviations
     from the paper"), the paper preset restores the paper's."""
-    from golden.config import preset
     c = DEFAULT
     assert (c.width, c.height, c.octaves, c.scales) == (320, 240, 3, 6)
     assert c.fifo_depths == (127, 256, 512)
@@ -39,7 +51,6 @@ def test_camera_timing_and_derived_buffers():
     # OriMag FIFOs: one CORDIC at 100 MHz (4.76 M pixels/s) just keeps up with the 4.80 MHz QVGA line
     # (a backlog of ~3 pixels per line, gone in the blanking): the minimum depth. At VGA one module
     # cannot keep up at all (12 MHz): the depth is capped at one line and the shortfall is reported.
-    from golden.config import orimag_backlog, orimag_shortfall
     assert DEFAULT.orimag_fifo_depths == (16, 16, 16)
     assert 2 < orimag_backlog(DEFAULT, 0) < 4 and orimag_shortfall(DEFAULT, 0) is None
     assert orimag_shortfall(SiftConfig(width=640, height=480), 0) is not None
@@ -160,8 +171,6 @@ def test_group_views_equal_the_flat_fields(name):
 
 
 def test_the_set_listing_is_by_group():
-    from sim.cli.options import known_fields, parse_key_values
-    from sim.io import UserError
     text = known_fields(SiftConfig)
     assert text.split("; ")[0] == "sensor: " + ", ".join(FIELD_GROUPS["sensor"])
     assert [part.split(": ")[0] for part in text.split("; ")] == list(FIELD_GROUPS)
@@ -180,10 +189,6 @@ def test_every_preset_of_the_fixture_is_in_the_table():
 @pytest.mark.parametrize("name", sorted(PRESETS_BEFORE))
 def test_presets_unchanged(name):
     """``--preset NAME`` gives the configuration and descriptor parameters it gave before the one table."""
-    from golden.config import preset
-    from golden.descriptor import DEFAULT_PARAMS, DESCRIPTOR_PRESETS, DescriptorParams
-    from sim.cli.options import config_from_args, descriptor_params_from_args
-
     before = PRESETS_BEFORE[name]
     assert _json(preset(name)) == before["config_overrides"]
     assert _json(DESCRIPTOR_PRESETS.get(name, {})) == before["descriptor_overrides"]

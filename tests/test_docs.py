@@ -30,6 +30,10 @@ from pathlib import Path
 
 import pytest
 
+from golden.config import DEFAULT
+from golden.descriptor_params import DEFAULT_PARAMS
+from sim.cli.main import build_parser, main
+
 ROOT = Path(__file__).resolve().parent.parent
 CODE_DIRS = ("golden", "hdl", "sim", "synth", "tests")
 README = ROOT / "README.md"
@@ -303,9 +307,6 @@ def test_dotted_names_in_the_docs_exist():
 
 def test_quoted_defaults_are_the_configurations():
     """``field = value`` in a doc's code span is a claim about the default: it must be the default."""
-    from golden.config import DEFAULT
-    from golden.descriptor_params import DEFAULT_PARAMS
-
     bad = []
     for f in (README, ROOT / "docs" / "design.md"):     # docs/testing.md quotes mutants, not defaults
         for span in code_spans(md_prose(f.read_text())):
@@ -368,8 +369,6 @@ def test_readme_length():
 
 # ------------------------------------------------------------------------------------------ commands
 def subparsers() -> dict[str, argparse.ArgumentParser]:
-    from sim.cli.main import build_parser
-
     p = build_parser()
     (sub,) = [a for a in p._actions if isinstance(a, argparse._SubParsersAction)]
     return dict(sub.choices)
@@ -515,8 +514,6 @@ def _json_rows() -> dict[str, str]:
 
 def test_json_keys_golden_writes(tmp_path):
     """golden's report, from a real run on the bundled photograph (a fraction of a second)."""
-    from sim.cli.main import main
-
     rows = _json_rows()
     assert "golden" in rows, "README's JSON table has no golden row"
     out = tmp_path / "g.json"

@@ -1,10 +1,13 @@
 """golden.match and sim.experiments.evaluate: matching, the evaluation harness (V-A), and the accuracy
 acceptance on the held-out test set."""
 
+import cv2
 import numpy as np
 import pytest
 
+from golden.config import DEFAULT
 from golden.match import correct_matches, match, read_homography
+from golden.pipeline import run
 from sim.experiments.evaluate import RATIOS, bench_golden, evaluate, format_groups, format_table, load_image
 
 
@@ -69,11 +72,6 @@ def test_quick_evaluation():
 def test_bench_golden():
     """The benchmark times what it says: the golden pipeline's features and OpenCV's on the same frame
     (counted here independently), both timed (the figures themselves are printed, not asserted)."""
-    import cv2
-
-    from golden.config import DEFAULT
-    from golden.pipeline import run
-
     img = load_image("camera")
     b = bench_golden(img, repeats=1)
     assert b["golden_features"] == len(run(img, DEFAULT).features)

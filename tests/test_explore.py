@@ -4,10 +4,14 @@ FIFOs, the ones tests/test_reproduce.py uses)."""
 
 import json
 import os
+import subprocess
+import sys
 
 import pytest
 
+from sim.backends.verilator import cache_root
 from sim.cli import main
+from sim.experiments.explore import load_space, plan, space_names
 
 from .conftest import needs_verilator
 
@@ -56,8 +60,6 @@ def _explore(space, out, *extra):
 
 def _area_cache(tmp_path, monkeypatch, name):
     """A fresh area cache (so that each run really estimates) sharing the real Verilator builds."""
-    from sim.backends.verilator import cache_root
-
     real = cache_root()
     real.mkdir(parents=True, exist_ok=True)
     c = tmp_path / name
@@ -104,9 +106,6 @@ def test_same_results_on_two_workers_and_one(tmp_path, monkeypatch):
 
 def test_design_hash_ignores_python_hash_seed():
     """Amaranth orders a two-domain block's ports by Python's string hashing; the design hash must not."""
-    import subprocess
-    import sys
-
     prog = ("from amaranth.back import rtlil; import hashlib; from golden.config import SiftConfig; "
             "from synth.verilog import build_block; from sim.experiments.explore import design_task, code_hash; "
             "cfg = SiftConfig(width=64, height=48); "
@@ -213,8 +212,6 @@ def test_a_failed_task_is_retried(tmp_path, monkeypatch, mode):
 
 
 def test_space_files_bundled_and_valid():
-    from sim.experiments.explore import load_space, plan, space_names
-
     assert set(space_names()) >= {"fifo-depth", "dog-bits", "fig2", "fig5", "example"}
     for n in space_names():
         s = load_space(n)

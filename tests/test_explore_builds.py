@@ -2,10 +2,10 @@
 
 import re
 
+from sim.experiments.explore import _BuildStatus
+
 
 def test_explore_shows_the_workers_builds():
-    from sim.experiments.explore import _BuildStatus
-
     class Bar:
         postfix = None
 

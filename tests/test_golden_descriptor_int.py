@@ -9,9 +9,10 @@ import pytest
 
 import golden.descriptor_int as di
 from golden import DEFAULT as cfg
-from golden.descriptor import DescriptorParams, describe, descriptors, dominant_orientation
+from golden.descriptor import DescriptorParams, describe, descriptors, dominant_orientation, orientations
 from golden.features import empty_features
 from golden.pipeline import run
+from sim.cli.options import parse_key_values
 from sim.experiments.evaluate import load_image
 
 PF = DescriptorParams()
@@ -63,7 +64,6 @@ def test_extra_orientations_agree_with_float(frame):
     """Lowe's extra orientations (peaks >= 0.8 of the highest): the integer model finds as many as the
     float within 3 % and >= 95 % of the float's (feature, angle within 1 degree) (measured on camera and
     coins: counts within 1 %, 98-99 % found)."""
-    from golden.descriptor import orientations
     f = frame.features
     fi, fa = orientations(frame.orimag, f, cfg, PF)
     ii, ia = di.orientations(frame.orimag, f, cfg, PI)
@@ -92,7 +92,6 @@ def test_switch_through_descriptor_params(frame):
 
 
 def test_cli_param_parses_arithmetic():
-    from sim.cli.options import parse_key_values
     assert parse_key_values(["arithmetic=int"], DescriptorParams, "--param", "x") == {"arithmetic": "int"}
 
 

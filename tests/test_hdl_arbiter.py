@@ -3,11 +3,12 @@
 
 import random
 
+import pytest
 from amaranth.hdl import unsigned
 from amaranth.lib import data
 from amaranth.sim import Simulator
 
-from hdl.kp.arbiter import LowestFirstArbiter
+from hdl.kp.arbiter import LowestFirstArbiter, arbiter_layout
 
 LAYOUT = data.StructLayout({"v": unsigned(12)})
 
@@ -104,9 +105,6 @@ def test_single_input():
 
 def test_index_width_and_bad_count():
     """The index field is exactly as wide as the input count needs (1 bit for one or two inputs)."""
-    import pytest
-
-    from hdl.kp.arbiter import arbiter_layout
     pay = data.StructLayout({"v": unsigned(4)})
     assert [arbiter_layout(n, pay)["index"].shape.width for n in (1, 2, 3, 4, 5, 8, 9)] == [1, 1, 2, 2, 3, 3, 4]
     assert LowestFirstArbiter(3, pay).o.payload.shape()["payload"].shape == pay

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from amaranth.hdl import Fragment, Module, Signal, signed, unsigned
 from amaranth.sim import Simulator
 from hypothesis import HealthCheck, given, settings
@@ -11,7 +12,8 @@ from hypothesis import strategies as st
 
 from golden.config import DEFAULT
 from golden.orimag import cordic
-from hdl.orimag.cordic import Cordic
+from hdl.orimag.cordic import Cordic, CordicBank, _Bank
+from sim.backends import RunSpec, Traffic, simulate
 from sim.backends.pysim import run_streams
 
 from .conftest import needs_verilator, take_held_output
@@ -59,7 +61,6 @@ def backend_runner(backend: str, clock_hz: float = 100e6):
     Only for components whose streams are named ``i`` and ``o`` (the CORDIC).
     """
     def run(dut, inputs, outputs, **kw):
-        from sim.backends import RunSpec, Traffic, simulate
         (items,), ((name, (_, count)),) = inputs.values(), outputs.items()
         res = simulate(RunSpec(dut, {"i": items}, {"o": count}, {"sync": clock_hz}, backend=backend,
                                traffic=Traffic(**kw)))
@@ -270,7 +271,6 @@ def test_result_waits_in_its_register_while_the_sink_is_not_ready():
 
 def test_constructor_checks():
     """Impossible formats are refused with the reason; the smallest legal ones are accepted."""
-    import pytest
     with pytest.raises(ValueError, match=r"^ori_frac_bits must be >= 1 \(the bin rounding adds half a bin\)$"):
         Cordic(DEFAULT.replace(ori_frac_bits=0))
     Cordic(DEFAULT.replace(ori_frac_bits=1))
@@ -303,9 +303,6 @@ def test_bank_with_tags_gaps_and_stalls():
     """A bank of 2 or 3 modules behind one pair of ports carries each pixel's tag with its result, in
     order, whatever the source's gaps and the sink's stalls; one unit (or none named) is the plain module;
     the bank's attributes are one module's."""
-    import pytest
-
-    from hdl.orimag.cordic import CordicBank, _Bank
     rng = np.random.default_rng(3)
     pairs = np.concatenate([rng.integers(-255, 256, size=(60, 2)), np.array(CORNERS)])
     gm, gb = cordic(pairs[:, 0], pairs[:, 1], DEFAULT)

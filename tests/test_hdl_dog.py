@@ -6,7 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from amaranth.hdl import ResetInserter, Signal, unsigned
+from amaranth.back import verilog
+from amaranth.hdl import ResetInserter, Shape, Signal, unsigned
 from amaranth.sim import Simulator
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -15,7 +16,7 @@ from golden.config import DEFAULT, SiftConfig, preset
 from golden.dog import decimate, dog, gaussian, gaussian_fine, pyramid
 from hdl.dog import Decimator, DoGBlock
 from hdl.dog.cascade import Subtractor, fine_bits
-from hdl.dog.gauss import GaussianFilter
+from hdl.dog.gauss import GaussianFilter, check_kernel, gauss_layout
 from hdl.layouts import dog_shape
 from sim.backends.pysim import run_streams
 from sim.frames import frame_payloads, payloads_to_image
@@ -128,9 +129,6 @@ def test_filter_clamps_the_overshoot(kernel):
 def test_filter_stream_layouts():
     """The filter's ports carry the paper's 8-bit Gaussian pixel and one-bit frame markers (what the
     subtractors, the decimator and OriMag connect to); ``fine`` and ``side`` appear only when asked for."""
-    from amaranth.hdl import Shape
-
-    from hdl.dog.gauss import gauss_layout
     plain = {"data": unsigned(8), "first": unsigned(1), "eol": unsigned(1), "last": unsigned(1)}
     def widths(layout):
         return {k: Shape.cast(f.shape) for k, f in layout}
@@ -150,7 +148,6 @@ def test_filter_stream_layouts():
 def test_filter_structure(kernel, side, row_frac, mults, lbs):
     """The documented multipliers, line buffers and memory bits (equal to the memories of the
     elaborated filter, sideband-widened rows included), a one-bit busy, the sideband kept."""
-    from amaranth.back import verilog
     sb = None if side is None else unsigned(side)
     dut = GaussianFilter(DEFAULT, kernel, FW, FH, sideband=sb, row_frac=row_frac)
     assert (dut.multipliers, dut.line_buffers) == (mults, lbs) and len(dut.busy) == 1
@@ -162,7 +159,6 @@ def test_filter_structure(kernel, side, row_frac, mults, lbs):
 def test_filter_parameter_bounds():
     """Kernel taps up to the configuration's ``coef_max`` (255 by default), fraction widths 0..16 as
     integers; anything else is refused with its reason."""
-    from hdl.dog.gauss import check_kernel
     k = DEFAULT.kernels[0][0]                       # 0 1 40 144 40 1 0
     assert check_kernel((0, 1, 2, 255, 2, 1, 0)) == (0, 1, 2, 255, 2, 1, 0)
     with pytest.raises(ValueError, match=r"taps must be in 0\.\.255 "):
@@ -602,7 +598,6 @@ def test_subtractor_whole_input_range(cfg):
 def test_dog_block_structure():
     """Fig. 6: 18 filters and 15 subtractors, named by octave and scale; the full-size (320x240) block
     converts to Verilog."""
-    from amaranth.back import verilog
     dut = DoGBlock(DEFAULT)
     assert sum(len(f) for f in dut.filters) == 18
     # the figures the module documents: 96 coefficient multipliers, 496,080 memory bits (the Yosys

@@ -11,11 +11,12 @@ import pytest
 from amaranth.back import verilog
 from amaranth.sim import Simulator
 
-from golden.config import DEFAULT, SiftConfig
+from golden.config import DEFAULT, SiftConfig, preset
 from golden.dog import pyramid
 from golden.features import FEATURE_DTYPE
 from golden.kp import REASONS, candidates, detect, refine
-from hdl.kp import Kp, kp_cycles
+from hdl.kp import Kp, KpBlock, kp_cycles
+from hdl.kp.core import divider_schedule
 from tests.conftest import photo
 from tests.verilog_text import memory_bits
 
@@ -251,8 +252,6 @@ def test_cycle_model_and_storage_literals():
     the 9-step divider (8 with the paper's 0.5 threshold, 12 when the threshold's lowest set bit is bit
     0), the worst single check (138 cycles; 134 with the paper preset) and the row storage (161,280 bits;
     94,080 with the paper's 5-bit DoG; the Yosys estimate's RAM bits of the Kp block)."""
-    from golden.config import preset
-    from hdl.kp.core import divider_schedule
     paper = DEFAULT.replace(**preset("paper"))
     assert divider_schedule(DEFAULT) == (9, 2, 9) and kp_cycles(DEFAULT)["check_max"] == 138
     assert kp_cycles(DEFAULT)["cand_keep"] == 45 and kp_cycles(DEFAULT)["check_keep"] == 32
@@ -276,9 +275,6 @@ def test_verilog_converts():
     """Kp for the default (signed 9-bit DoG) and the paper's configuration, with the shared multipliers
     of docs/design.md "Kp block" (three 27x14-bit; 19x10 with the paper's 5-bit DoG) and its documented
     row storage (``memory_bits``, equal to the memories of the Verilog), and the whole FIFOs + arbiter + Kp."""
-    from golden.config import preset
-    from hdl.kp import KpBlock
-
     def multipliers(text):
         return sorted(re.findall(r"(?:wire|reg) (?:signed )?\[(\d+):0\] (mul\d_[ab])\b", text))
 
@@ -447,7 +443,6 @@ def test_odd_move_threshold_decides_in_time():
     """A move threshold whose lowest set bit is bit 0 (``refine_margin = 1``): the divider's decision step
     is its last (schedule (9, 8, 12)), so the border and window tests of a move must be registered by
     then; RTL == golden on the decision-path frames, border and window outcomes among them."""
-    from hdl.kp.core import divider_schedule
     cfg = PATH_CFG.replace(refine_margin=1)
     assert divider_schedule(cfg) == (9, 8, 12)
     seen, _, _ = check_stacks(cfg, path_stacks(False))

@@ -5,7 +5,9 @@ FIFOs + arbiter + Kp chain recovering from an overflow (two clock domains, pysim
 import time
 
 import numpy as np
+import pytest
 from amaranth.hdl import ClockDomain, Elaboratable, Module
+from amaranth.lib import data
 from amaranth.sim import Simulator
 
 from golden.config import DEFAULT, SiftConfig
@@ -255,7 +257,6 @@ def test_one_word_frame_max_level_and_widths():
 
 def test_other_payload_layout_passes_through():
     """``layout=``: any payload with a ``first`` bit is carried unchanged (here 12 data bits)."""
-    from amaranth.lib import data
     lay = data.StructLayout({"data": 12, "first": 1})
     dut = KpFifo(DEFAULT, 8, layout=lay)
     assert dut.i.payload.shape() == lay and dut.o.payload.shape() == lay
@@ -266,6 +267,5 @@ def test_other_payload_layout_passes_through():
 
 
 def test_bad_depth():
-    import pytest
     with pytest.raises(ValueError, match="FIFO depth must be >= 1, got 0"):
         KpFifo(DEFAULT, 0)

@@ -15,6 +15,7 @@ from golden.orimag import gradients, orimag, orimag_pyramid
 from hdl.layouts import orimag_layout, pixel_layout
 from hdl.orimag import Gradient, OriMag, orimag_budget
 from hdl.orimag.block import _RoundRobin, _tag_layout
+from sim.backends import RunSpec, Traffic, simulate
 from sim.backends.pysim import run_streams
 from sim.frames import frame_payloads, payloads_to_image
 
@@ -314,7 +315,6 @@ def test_orimag_full_frames_verilator():
     """320x240, two real frames back to back, without and with gaps/stalls, every octave equal to golden;
     the measured cycles agree with orimag_budget (cordic0, 21 per octave-0 pixel, is the bottleneck)."""
     _verilator_or_skip()
-    from sim.backends import RunSpec, Traffic, simulate
     cfg = DEFAULT
     imgs = []
     for name in ("coffee", "camera"):
@@ -348,7 +348,6 @@ def test_orimag_full_frames_verilator():
 def test_orimag_four_octaves_verilator():
     """cfg.octaves = 4: the shared module round-robins three octaves; two random frames, gaps, stalls."""
     _verilator_or_skip()
-    from sim.backends import RunSpec, Traffic, simulate
     cfg = DEFAULT.replace(width=96, height=64, octaves=4, kp_border=3, fifo_depths=(127, 256, 512, 512))
     rng = np.random.default_rng(4)
     frames = [[rng.integers(0, 256, size=cfg.octave_size(n)[::-1], dtype=np.uint8) for _ in range(2)]

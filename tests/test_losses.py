@@ -15,12 +15,17 @@ import pytest
 from amaranth.sim import Simulator
 
 from golden.config import DEFAULT, SiftConfig, preset
+from golden.descriptor_int import descriptor_records
+from golden.descriptor_params import DEFAULT_PARAMS
 from golden.features import DESCRIPTOR_DTYPE, FEATURE_DTYPE, sort_descriptors
 from golden.match import distinct
+from golden.pipeline import run as golden_run
 from hdl.kp.fifo import KpFifo
 from sim.cli import commands
-from sim.system import preflight, suggestion
-from sim.system.driver import instance_ranks, undescribed
+from sim.io import dense_texture
+from sim.system import compare, golden_frames, intact, preflight, run_frames, saturated, suggestion
+from sim.system.driver import SystemRun, instance_ranks, undescribed
+from tests.conftest import needs_verilator, photo
 from tests.test_hdl_kpfifo import FifoTop, word
 
 
@@ -63,8 +68,6 @@ def _run(**kw):
 
 
 def test_intact_and_the_counters_that_do_not_add_up():
-    from sim.system import intact, saturated
-
     ok = _run()
     assert intact(ok, 0) and intact(ok, 1) and saturated(ok) == []
     lossy = _run(fifo_drop=[[0, 0, 0], [3, 0, 0]], fifo_dropped=[3, 0, 0],
@@ -109,8 +112,6 @@ def test_preflight_names_the_preset_that_keeps_up():
 
 
 def test_fps_of_a_lone_frame_is_not_measured():
-    from sim.system.driver import SystemRun
-
     r = SystemRun.__new__(SystemRun)
     r.cfg, r.frame_cycles = DEFAULT, 0.0
     assert r.fps_measured is None and r.fps is None and r.fps_sensor == pytest.approx(30.0)
@@ -151,11 +152,6 @@ def test_undescribed_counts_each_feature_without_every_descriptor():
     """Golden's features of a photograph and their records: all of them leave nothing undescribed;
     without one feature's records, or only without a feature's extra orientation (the engine can drop
     a feature late after its first descriptor), that feature counts; a twin counts twice."""
-    from golden.descriptor_int import descriptor_records
-    from golden.descriptor_params import DEFAULT_PARAMS
-    from golden.pipeline import run as golden_run
-    from tests.conftest import photo
-
     g = golden_run(photo("coffee", (DEFAULT.width, DEFAULT.height)), DEFAULT)
     feats = g.features
     recs = descriptor_records(g.orimag, feats, DEFAULT)
@@ -176,10 +172,6 @@ def test_engine_drops_are_counted_losses_not_differences():
     """A descriptor engine with one-place queues on a dense 64x48 frame drops features (queue full):
     the frame is damaged and the drops are counted per frame and in total, yet every descriptor the
     hardware emitted is golden's for its feature, so the comparison says it matches."""
-    from sim.io import dense_texture
-    from sim.system import compare, golden_frames, intact, run_frames, saturated
-    from tests.conftest import needs_verilator
-
     needs_verilator()
     cfg = SiftConfig(width=64, height=48, desc_queue_depth=1)
     frames = [dense_texture(64, 48, seed=s) for s in (1, 2)]

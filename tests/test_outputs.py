@@ -12,12 +12,23 @@ import io
 import json
 import os
 import pathlib
+import time
 
+import numpy as np
 import pytest
+from matplotlib.figure import Figure
 
+import golden.pipeline
+import sim.cli.commands as commands
+import sim.cli.synth as synth_cli
+import sim.experiments.evaluate as ev
+import sim.plots
+from golden.pipeline import run
 from sim.cli import main
 from sim.io import SAMPLE, write_json
+from sim.plots import plot_bars, plot_sweep_bits, rate_limits
 from synth.files import OutputError, atomic_dir, atomic_output, check_dir, check_writable
+from synth.progress import BlockProgress
 
 PROC = pathlib.Path("/proc")
 needs_proc = pytest.mark.skipif(not PROC.is_dir(), reason="needs /proc (Linux)")
@@ -46,11 +57,6 @@ def _one_line_error(rc, err, needle):
 @pytest.fixture
 def no_work(monkeypatch):
     """Every command's work replaced by a failure: a test passes only if the output check comes first."""
-    import golden.pipeline
-    import sim.cli.commands as commands
-    import sim.cli.synth as synth_cli
-    import sim.experiments.evaluate as ev
-
     for mod, name in ((golden.pipeline, "run"), (commands, "_golden_frame"), (commands, "load_image"),
                       (commands, "load_frames"), (commands, "_run_system"), (ev, "evaluate"),
                       (ev, "bench_golden"), (synth_cli, "emit"), (synth_cli, "plan"), (synth_cli, "estimate")):
@@ -83,8 +89,6 @@ def test_unwritable_output_is_one_line_before_the_work(capsys, no_work, argv):
 
 @needs_proc
 def test_golden_json_in_proc_does_not_run_the_model(capsys, monkeypatch):
-    import golden.pipeline
-
     calls = []
     monkeypatch.setattr(golden.pipeline, "run", lambda *a, **k: calls.append(a))
     rc, _, err = _run(capsys, ["golden", "--json", "/proc/x.json"])
@@ -118,8 +122,6 @@ def test_write_error_becomes_output_error(tmp_path, monkeypatch):
 
 
 def test_write_error_on_golden_is_one_line(capsys, tmp_path, monkeypatch):
-    import sim.cli.commands as commands
-
     def full(path, obj):
         with atomic_output(path):
             raise OSError(errno.ENOSPC, "No space left on device")
@@ -132,19 +134,11 @@ def test_write_error_on_golden_is_one_line(capsys, tmp_path, monkeypatch):
 
 
 def _fake_golden_frame(frame, cfg, params):
-    import numpy as np
-
-    from golden.pipeline import run
-
     fr = run(np.zeros((cfg.height, cfg.width), np.uint8), cfg)       # a flat frame: no feature, fast
     return fr, np.zeros(0, int), np.zeros(0), np.zeros((0, 128), np.uint8)
 
 
 def test_plot_goes_through_the_atomic_helper(tmp_path, monkeypatch):
-    from matplotlib.figure import Figure
-
-    from sim.plots import plot_bars
-
     final = tmp_path / "bars.png"
     seen = []
     real = Figure.savefig
@@ -185,8 +179,6 @@ def test_synth_option_errors_make_no_directory(capsys, tmp_path, extra, needle):
 
 
 def test_synth_failure_after_the_plan_leaves_no_directory(capsys, tmp_path, monkeypatch):
-    import sim.cli.synth as synth_cli
-
     def nothing(cfg, blocks, **kw):
         for b in blocks:
             kw["progress"](b)
@@ -237,16 +229,12 @@ def test_atomic_dir_removes_everything_on_failure(tmp_path):
 
 # ------------------------------------------------------------------------------- rate plots
 def _captured_fig(monkeypatch):
-    import sim.plots
-
     figs = []
     monkeypatch.setattr(sim.plots, "_save", lambda fig, path, **kw: figs.append(fig))
     return figs
 
 
 def test_rate_plots_fit_their_axis(tmp_path, monkeypatch):
-    from sim.plots import plot_bars, plot_sweep_bits, rate_limits
-
     figs = _captured_fig(monkeypatch)
     rates = [0.9, 0.93, 0.95]
     pts = [{"features_per_frame": 400 + k, "correct_rate": r, "signed": False, "bits": 4 + k}
@@ -276,8 +264,6 @@ FAKE_BENCH = {
 
 
 def test_bench_golden_prints_a_table_with_units(capsys, tmp_path, monkeypatch):
-    import sim.experiments.evaluate as ev
-
     monkeypatch.setattr(ev, "bench_golden", lambda frame, cfg, repeats=5: dict(FAKE_BENCH))
     out = tmp_path / "b.json"
     rc, stdout, _ = _run(capsys, ["bench", "golden", "--json", out])
@@ -304,10 +290,6 @@ class _Tty(io.StringIO):
 
 
 def test_block_progress_names_the_block_and_its_time():
-    import time
-
-    from synth.progress import BlockProgress
-
     log = _Log()
     with BlockProgress(["dog", "top"], desc="estimate", file=log, tick=0.05) as p:
         p("dog")

@@ -6,7 +6,10 @@ import json
 import numpy as np
 import pytest
 
+from golden.config import DEFAULT, preset
+from golden.descriptor import DESCRIPTOR_PRESETS, DescriptorParams
 from sim.cli import main
+from sim.experiments.evaluate import evaluate
 
 STABLE_KEYS = ("fifo_max_occupancy", "kp_cycles", "cordic_cycles_per_pixel", "correct_match_rate",
                "opencv_correct_match_rate", "correct_matches", "opencv_correct_matches", "fps", "camera_overruns",
@@ -30,9 +33,6 @@ def test_reproduce_quick(tmp_path, capsys):
     assert r["cordic_cycles_per_pixel"] == 21
     # the accuracy figures are the evaluation of the quick subset (recomputed here), at every ratio, for the
     # default and, under "paper", for the paper preset (its arithmetic and its descriptor)
-    from golden.config import DEFAULT, preset
-    from golden.descriptor import DESCRIPTOR_PRESETS, DescriptorParams
-    from sim.experiments.evaluate import evaluate
     sub = dict(images=["coffee", "camera"], transforms=["rot30", "scale0.8"], progress=False)
     ev = evaluate("dev", **sub)["average"]
     evp = evaluate("dev", cfg=DEFAULT.replace(**preset("paper")),

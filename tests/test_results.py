@@ -6,6 +6,7 @@ import json
 
 import pytest
 
+import sim.experiments.tables as tables
 from golden.config import PRESETS, SiftConfig
 from sim.cli import main
 from sim.cli import results as res
@@ -114,7 +115,6 @@ def test_synth_estimate_tables(tmp_path, capsys):
 
 
 def test_reproduce_section_demotes_the_reports_own_headings(tmp_path, capsys, monkeypatch):
-    import sim.experiments.tables as tables
     monkeypatch.setattr(tables, "markdown", lambda r: "# its title\n\nGenerated.\n\n## Side by side\n\n| a |\n")
     d = tmp_path / "rep"
     _write(d / "report.json", {"paper_published": {}, "throughput": {"320x240": {}}, "quick": True})

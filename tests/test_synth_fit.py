@@ -12,7 +12,9 @@ import json
 
 import pytest
 
+import sim.cli.synth as cli
 from golden.config import SiftConfig
+from sim.cli import main
 from synth.errors import SynthError
 from synth.estimate import RAM_BLOCKS, pack_memories, preferred_ram_kind, ram_block_costs, stratix2_ram_blocks
 from synth.platform import (
@@ -217,8 +219,6 @@ def test_plan_picks_or_refuses_the_device(tmp_path):
 
 # ------------------------------------------------------------------------------------------ CLI
 def test_cli_device_auto_writes_fit(tmp_path, capsys):
-    from sim.cli import main
-
     out = tmp_path / "syn"
     assert main(["synth", "--block", "arbiter", "--device", "auto", "--out", str(out),
                  "--set", "width=48", "--set", "height=32"]) == 0          # auto implies --estimate
@@ -235,9 +235,6 @@ def test_cli_device_auto_writes_fit(tmp_path, capsys):
 def test_cli_refuses_a_device_too_small(tmp_path, capsys, monkeypatch):
     """An estimate that does not fit the explicit device: exit 2, one line with the numbers, the estimate
     written and no plan; without --device the plan goes to the smallest that holds it."""
-    import sim.cli.synth as cli
-    from sim.cli import main
-
     def fake_estimate(cfg, blocks, **kw):
         row = dict(VGA_NEED, block=blocks[-1])
         return {"device": DEFAULT_DEVICE, "family": "Stratix II", "capacity": {}, "blocks": [row], "total": row,

@@ -10,13 +10,16 @@ import json
 import cv2
 import numpy as np
 import pytest
+from vcdvcd import VCDVCD
 
 from golden import DEFAULT, SiftConfig
+from golden.config import preset
 from sim.cli import main
 from sim.io import load_frames
 from sim.system import compare, golden_frames, run_frames
 
 from .conftest import DATA, PHOTOS, photo
+from .test_cli import run_cli
 
 SMALL = SiftConfig(width=64, height=48)
 #: Small enough for pysim: 2 octaves, Kp and OriMag clocks close to the pixel clock.
@@ -62,7 +65,6 @@ def test_paper_preset_full_size_verilator():
     """The paper's arithmetic (``--preset paper``: 8-bit rows, DoG = difference of 8-bit pixels, 5 bits
     unsigned, strict extremum test, move at 0.5) through the whole design: five 320x240 photographs back
     to back under Verilator, each equal to its golden run; the paper's FIFO depths hold."""
-    from golden.config import preset
     cfg = DEFAULT.replace(**preset("paper"))
     frames = [photo(n) for n in PHOTOS]
     run = run_frames(frames, cfg, backend="verilator")
@@ -146,7 +148,6 @@ def test_simulate_cli_json_check_and_plot(tmp_path, capsys):
 
 @pytest.mark.parametrize("case", ["bad video", "zero frames", "unknown backend", "unwritable vcd", "bad depths"])
 def test_simulate_bad_input(tmp_path, case):
-    from .test_cli import run_cli
     bad = tmp_path / "broken.avi"
     bad.write_bytes(b"not a video at all" * 100)
     out = tmp_path / "o.json"
@@ -215,8 +216,6 @@ def test_simulate_vcd_is_a_real_waveform(tmp_path):
     """``simulate --vcd`` writes a VCD that a VCD parser reads: the three clocks at their configured
     periods, and the camera's valid high for exactly one pixel clock per pixel of the frame: a line's
     pixels on consecutive clocks, nothing in the blanking, never held."""
-    from vcdvcd import VCDVCD
-
     vcd = tmp_path / "w.vcd"
     args = ["simulate", str(DATA / "coins.png"), "--vcd", str(vcd), "--set", "width=32", "--set", "height=24",
             "--set", "octaves=2", "--set", "fifo_depths=127,256", "--set", "kp_border=3",

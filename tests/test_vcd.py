@@ -2,15 +2,18 @@
 """VCD output: a window of cycles, a size limit that names --vcd-cycles, an unwritable path refused
 before anything runs, the file written under a temporary name."""
 
+import contextlib
 import shutil
 
 import pytest
+from vcdvcd import VCDVCD
 
 from sim.backends import Build, Monitors, RunSpec, Vcd, simulate
 from sim.backends import verilator as vl
 from sim.backends.vcd import VcdPath, VcdTooLarge, parse_vcd_cycles
 from sim.io import OutputError, UserError
 
+from .test_cli import run_cli
 from .test_sim_backends import Reg, assert_same, pixels
 
 PERIOD = 20_000_000                     # fs, 50 MHz
@@ -32,7 +35,6 @@ def reg(backend, cache, n=50, vcd=None):
 
 def times_and_clock(path):
     """The VCD's timestamps (fs) and the times at which ``clk`` rises."""
-    from vcdvcd import VCDVCD
     text = path.read_text()
     scale = 1000 if "1 ps" in text or "1ps" in text else 1
     stamps = [int(ln[1:]) * scale for ln in text.splitlines() if ln.startswith("#")]
@@ -102,7 +104,6 @@ def test_vcd_cycles_parsing():
 
 
 def test_cli_unwritable_vcd_is_one_line(tmp_path):
-    from .test_cli import run_cli
     rc, _, err = run_cli("simulate", "--vcd", "/proc/x.vcd", "--json", tmp_path / "o.json")
     lines = [ln for ln in err.splitlines() if ln.strip()]
     assert rc == 2 and len(lines) == 1 and lines[0].startswith("siftrtl: error: /proc/x.vcd"), err
@@ -110,7 +111,6 @@ def test_cli_unwritable_vcd_is_one_line(tmp_path):
 
 
 def test_cli_over_the_limit_names_vcd_cycles(tmp_path, monkeypatch):
-    from .test_cli import run_cli
     monkeypatch.setenv("SIFTRTL_VCD_LIMIT", "10000")
     vcd = tmp_path / "w.vcd"
     rc, _, err = run_cli("simulate", "--backend", "pysim", "--vcd", vcd, "--set", "width=32", "--set", "height=24",
@@ -125,8 +125,6 @@ def test_cli_over_the_limit_names_vcd_cycles(tmp_path, monkeypatch):
 
 def test_harness_that_cannot_open_its_vcd_is_an_output_error(cache, tmp_path, monkeypatch):
     """Were the file to vanish between the check and the run, the model says so instead of exiting 0."""
-    import contextlib
-
     @contextlib.contextmanager
     def nowhere(path, mode="w"):
         yield str(tmp_path / "gone" / "x.vcd")
