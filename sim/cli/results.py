@@ -26,7 +26,6 @@ import sys
 from golden.config import DEFAULT, PRESETS, SiftConfig
 from synth.build import cache_dir
 
-from ..experiments.tables import markdown
 from ..io import UserError, atomic_output, check_writable
 
 __all__ = ["add_parsers", "cmd_results", "load_report", "kind_of", "command_of", "render", "KINDS"]
@@ -304,6 +303,9 @@ def _evaluate_tables(r: dict) -> list[str]:
 
 
 def _reproduce_tables(r: dict) -> list[str]:
+    # local: looked up at call time, tests stub sim.experiments.tables.markdown
+    from ..experiments.tables import markdown
+
     lines = markdown(r).splitlines()
     # its title gives way to this page's heading; its sections go two levels down
     return [("##" + ln) if ln.startswith("#") else ln for ln in lines[1:]]
