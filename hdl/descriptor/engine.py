@@ -174,11 +174,14 @@ class DescriptorEngine(wiring.Component):
                      hist.add.eq(smp.hist.valid), hist.code.eq(smp.hist.code), hist.w.eq(smp.hist.w),
                      acc.i.eq(smp.contrib)]
         age_now = Signal(signed(ROW_BITS))
+        corrupt = Signal()                  # registered: the decision after a pass reads it from a register
         m.d.comb += age_now.eq(Array(w.rows for w in wins)[octv] - low)
+        m.d.sync += corrupt.eq(age_now >= cfg.desc_window_rows)
         parts = _Parts(qs, step, trig, smp, hist, acc, pk, nm, hdr)
-        fsm = self._schedule(m, parts, own, feat, (octv, base, low), age_now >= cfg.desc_window_rows)
+        fsm, settling = self._schedule(m, parts, own, feat, (octv, base, low), corrupt)
 
-        busy = [~fsm.ongoing("IDLE"), smp.busy, acc.busy, pk.busy, nm.busy, hdr.r_rdy, self.o.valid, qs.pending]
+        busy = [~fsm.ongoing("IDLE"), settling, smp.busy, acc.busy, pk.busy, nm.busy, hdr.r_rdy, self.o.valid,
+                qs.pending]
         m.d.comb += self.busy.eq(Cat(*busy).any())
         return m
 
@@ -203,7 +206,9 @@ class DescriptorEngine(wiring.Component):
         """The engine's state machine (module docstring): a feature from the queues, its orientation
         pass, the peaks, a descriptor pass per orientation, the sums to the normaliser. ``x``: the parts
         (:class:`_Parts`); ``st``: the monitors it keeps; ``where``: the feature's octave, base row and
-        oldest row; ``corrupt``: the feature's oldest row has been overwritten."""
+        oldest row; ``corrupt``: the feature's oldest row has been overwritten (registered: a row overwritten
+        in the cycle before the decision, after every sample of the pass was read, is counted too).
+        Returns the state machine and ``settling`` (a cycle count still going to its monitor)."""
         cfg, t = self.cfg, self.t
         nacc = t.ns * t.ns * t.nb
         qs, smp, pk, nm, hdr = x.queues, x.sampler, x.peaks, x.norm, x.headers
@@ -225,12 +230,19 @@ class DescriptorEngine(wiring.Component):
             m.d.sync += [st.work_cycles.eq(sat_inc(st.work_cycles)), fcycles.eq(sat_inc(fcycles)),
                          dcycles.eq(sat_inc(dcycles))]
 
+        # A feature's (a descriptor pass's) cycle count goes to the min / max monitors the cycle after it
+        # ends, from registers (the comparisons stay out of the state machine's decisions).
+        f_done, f_val, d_done, d_val = Signal(), Signal(16), Signal(), Signal(16)
+        m.d.sync += [f_done.eq(0), d_done.eq(0)]
+        for done, val, lo, hi in ((f_done, f_val, st.feature_cycles_min, st.feature_cycles_max),
+                                  (d_done, d_val, st.desc_cycles_min, st.desc_cycles_max)):
+            with m.If(done & (val < lo)):
+                m.d.sync += lo.eq(val)
+            with m.If(done & (val > hi)):
+                m.d.sync += hi.eq(val)
+
         def finish_feature():
-            m.d.sync += fcycles.eq(0)
-            with m.If(fcycles < st.feature_cycles_min):
-                m.d.sync += st.feature_cycles_min.eq(fcycles)
-            with m.If(fcycles > st.feature_cycles_max):
-                m.d.sync += st.feature_cycles_max.eq(fcycles)
+            m.d.sync += [fcycles.eq(0), f_done.eq(1), f_val.eq(fcycles)]
 
         def drop_late():
             m.d.sync += [st.dropped_late.eq(sat_inc(st.dropped_late)), st.late.eq(1)]
@@ -326,11 +338,7 @@ class DescriptorEngine(wiring.Component):
                 with m.Else():
                     m.d.sync += acc_k.eq(acc_k + 1)
                     with m.If(acc_k == nacc - 1):
-                        m.d.sync += [acc_k.eq(0), streaming.eq(0)]
-                        with m.If(dcycles < st.desc_cycles_min):
-                            m.d.sync += st.desc_cycles_min.eq(dcycles)
-                        with m.If(dcycles > st.desc_cycles_max):
-                            m.d.sync += st.desc_cycles_max.eq(dcycles)
+                        m.d.sync += [acc_k.eq(0), streaming.eq(0), d_done.eq(1), d_val.eq(dcycles)]
                         with m.If(theta_last):
                             finish_feature()
                             m.next = "IDLE"
@@ -341,7 +349,7 @@ class DescriptorEngine(wiring.Component):
                 with m.If(pk.o.valid & pk.o.p.last):
                     finish_feature()
                     m.next = "IDLE"
-        return fsm
+        return fsm, f_done | d_done
 
 
 class _Parts(NamedTuple):

@@ -351,10 +351,14 @@ class Normaliser(wiring.Component):
         R = div.q
         B = Signal(RECIP_BITS + 1)
         p_r = Signal(self.p_bits)
+        # The pass's operand choice, registered (constant through a pass; its first product comes two
+        # cycles after the pass begins): no state decoding before the multipliers.
+        square_r, unit_r = Signal(), Signal()
+        m.d.sync += [square_r.eq(square), unit_r.eq(unit)]
         m.d.comb += [
             h.eq(rp.data >> e),             # exact: a stored value is below 2**(20 + e)
             c.eq(Mux(h < T, h, T)),
-            B.eq(Mux(square, c_r, Mux(unit, 1, R))),
+            B.eq(Mux(square_r, c_r, Mux(unit_r, 1, R))),
         ]
         # The product in two register stages: P1 the partial products of c and each 18-bit piece of B (one
         # DSP column each), P2 their sum.
