@@ -193,12 +193,11 @@ def _feature_pass(cfg, orimag, f, theta=None):
     smp, acc = dut.smp, dut.acc
     mag, ori = orimag[0]
     H, W = mag.shape
-    sh = gd.POS_FRAC - cfg.kp_frac_bits
+    # golden's centre (Q.POS_FRAC, unpadded: the window's coordinates) with the bilinear half, and its step
+    cxs, cys, d = gd._centres(f[None], cfg)
     half = 1 << (gd.POS_FRAC - gd.BIL_FRAC - 1)
-    cx = (int(f["x"]) << gd.POS_FRAC) + (int(f["off_x"]) << sh) + half
-    cy = (int(f["y"]) << gd.POS_FRAC) + (int(f["off_y"]) << sh) + half
-    d = (int(f["scale"]) - cfg.orimag_scale) * (1 << cfg.kp_frac_bits) + int(f["off_s"])
-    s = int(T.step[np.clip(d - T.step_lo, 0, len(T.step) - 1)])
+    cx, cy = int(cxs[0]) + half, int(cys[0]) + half
+    s = int(gd._step(d, T)[0])
     A, B = s, 0
     if theta is not None:
         ti = ((theta + 8) >> 4) % 4096
